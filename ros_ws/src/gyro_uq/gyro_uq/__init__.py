@@ -1,0 +1,3 @@
+"""gyro_uq: Monte Carlo uncertainty quantification for the gyro_sim emulator."""
+
+__version__ = "0.1.0"
