@@ -81,9 +81,7 @@ def check_range(
     return number
 
 
-def _interval_text(
-    minimum: float | None, maximum: float | None, min_inclusive: bool, max_inclusive: bool
-) -> str:
+def _interval_text(minimum: float | None, maximum: float | None, min_inclusive: bool, max_inclusive: bool) -> str:
     low = "-inf" if minimum is None else f"{minimum:g}"
     high = "inf" if maximum is None else f"{maximum:g}"
     left = "[" if (min_inclusive and minimum is not None) else "("
@@ -247,10 +245,26 @@ RING_SPECS: Mapping[str, ParameterSpec] = _spec_table(
         -0.5,
         0.5,
     ),
-    ParameterSpec("drive_damping_ratio", _RING_DAMPING, "1", "modal damping ratio ξ1 = 1/(2·Q1)", 0.0, 1.0,
-                  min_inclusive=False, max_inclusive=False),
-    ParameterSpec("sense_damping_ratio", _RING_DAMPING, "1", "modal damping ratio ξ2 = 1/(2·Q2)", 0.0, 1.0,
-                  min_inclusive=False, max_inclusive=False),
+    ParameterSpec(
+        "drive_damping_ratio",
+        _RING_DAMPING,
+        "1",
+        "modal damping ratio ξ1 = 1/(2·Q1)",
+        0.0,
+        1.0,
+        min_inclusive=False,
+        max_inclusive=False,
+    ),
+    ParameterSpec(
+        "sense_damping_ratio",
+        _RING_DAMPING,
+        "1",
+        "modal damping ratio ξ2 = 1/(2·Q2)",
+        0.0,
+        1.0,
+        min_inclusive=False,
+        max_inclusive=False,
+    ),
     ParameterSpec(
         "principal_axis_angle",
         0.0,

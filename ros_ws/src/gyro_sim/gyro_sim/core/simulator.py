@@ -1,0 +1,259 @@
+"""A batch of gyroscope instances advancing in time: the object the node and the studies drive.
+
+:class:`GyroSimulator` owns the state of N instances (resonator, drive oscillator, low-pass filters) and
+advances them by whole output samples, each made of ``decimation`` exact integration steps. Everything
+it returns is per output sample and per instance: the true input rate, the raw and calibrated rates, the
+quadrature channel and the demodulated phasors; carrier-resolution pick-offs only when asked for.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from gyro_sim.core.demodulation import lowpass_section
+from gyro_sim.core.discretization import MIN_SAMPLES_PER_PERIOD, DiscreteGyro, discretize
+from gyro_sim.core.parameters import DRIFT_NOISE_SPECS, check_range
+from gyro_sim.core.population import Population
+from gyro_sim.core.rate_profiles import RateProfile
+from gyro_sim.core.resonators import GyroStateSpace, state_space, validate_batch
+from gyro_sim.core.stepping import advance_kernel, pack_step_map
+
+__all__ = ["DEFAULT_RATE_RANGE", "GyroOutput", "GyroSimulator"]
+
+DEFAULT_RATE_RANGE = float(np.deg2rad(2000.0))  # rad/s: a common MEMS full-scale range, ±2000 °/s
+
+
+@dataclass(frozen=True)
+class GyroOutput:
+    """One advance of N instances over T output samples.
+
+    Attributes
+    ----------
+    time : ndarray, shape (T,)
+        Sample times [s]: the end of each output period (the estimate is causal).
+    true_rate : ndarray, shape (T,) or (N, T)
+        Mean input rate over each output period, without sensor errors [rad/s].
+    felt_rate : ndarray, shape (N, T)
+        Mean rate the resonator felt: input plus bias, drift and noise [rad/s].
+    raw_rate : ndarray, shape (N, T)
+        Pick-off amplitude over the nominal scale factor, unfiltered and uncalibrated [rad/s].
+    rate : ndarray, shape (N, T)
+        Demodulated, low-passed, calibrated rate with quadrature rejected [rad/s].
+    quadrature : ndarray, shape (N, T)
+        Quadrature channel [rad/s equivalent].
+    sense_phasor, drive_phasor : ndarray, shape (N, T), complex
+        Mean demodulated pick-off phasors over each output period [m].
+    sense_filtered, drive_filtered : ndarray, shape (N, T), complex
+        Low-passed demodulated phasors at the sample times [m]; ``rate`` and ``quadrature`` are made
+        from these by :func:`~gyro_sim.core.demodulation.calibrated_rate` and ``quadrature_rate``, and
+        ``raw_rate`` from ``sense_phasor`` by :func:`~gyro_sim.core.demodulation.raw_rate`.
+    drive_amplitude : ndarray, shape (N, T)
+        |drive_phasor| [m].
+    carrier : ndarray, shape (N, 2, T·decimation) or None
+        Drive and sense pick-offs [m] at every integration step start, if recorded.
+    carrier_time : ndarray, shape (T·decimation,) or None
+        Times of the carrier samples [s].
+    """
+
+    time: NDArray[np.float64]
+    true_rate: NDArray[np.float64]
+    felt_rate: NDArray[np.float64]
+    raw_rate: NDArray[np.float64]
+    rate: NDArray[np.float64]
+    quadrature: NDArray[np.float64]
+    sense_phasor: NDArray[np.complex128]
+    drive_phasor: NDArray[np.complex128]
+    sense_filtered: NDArray[np.complex128]
+    drive_filtered: NDArray[np.complex128]
+    drive_amplitude: NDArray[np.float64]
+    carrier: NDArray[np.float64] | None = None
+    carrier_time: NDArray[np.float64] | None = None
+
+
+class GyroSimulator:
+    """N instances of one gyroscope model, advanced exactly, demodulated online.
+
+    Parameters
+    ----------
+    population : Population
+        Parameter values, drift/noise coefficients and noise keys of the instances.
+    output_rate : float
+        Output samples per second [Hz].
+    decimation : int
+        Integration steps per output sample; the step is 1/(output_rate·decimation). Use
+        :meth:`carrier_decimation` for carrier resolution.
+    rate_range : float
+        Full-scale range Ω_max [rad/s]: felt rates beyond it are clipped and counted.
+    demodulator_bandwidth : float
+        Low-pass bandwidth of the I/Q demodulator [Hz], below the output Nyquist frequency.
+    nominal : dict, optional
+        Design parameter values for the nominal scale factor of the raw rate; default: the model's
+        specification defaults updated with the population's nominal values given here.
+    tolerance : float
+        Allowed scaled error of the rate expansion per step.
+    """
+
+    def __init__(
+        self,
+        population: Population,
+        *,
+        output_rate: float = 1000.0,
+        decimation: int = 1,
+        rate_range: float = DEFAULT_RATE_RANGE,
+        demodulator_bandwidth: float = 50.0,
+        nominal: dict[str, float] | None = None,
+        tolerance: float = 1e-10,
+    ) -> None:
+        self.output_rate = check_range("output_rate", output_rate, 0.0, None, min_inclusive=False, unit="Hz")
+        self.decimation = int(check_range("decimation", decimation, 1, None))
+        if self.decimation != decimation:
+            raise ValueError(f"decimation={decimation!r} must be a whole number >= 1")
+        self.rate_range = check_range("rate_range", rate_range, 0.0, None, min_inclusive=False, unit="rad/s")
+        self.step = 1.0 / (self.output_rate * self.decimation)
+        self.population = population
+        self.state_space: GyroStateSpace = state_space(population.model, **population.parameters)
+        self.drift_noise = validate_batch(DRIFT_NOISE_SPECS, population.drift_noise, population.count)
+        self.demodulator_bandwidth = float(demodulator_bandwidth)
+        self._section = lowpass_section(demodulator_bandwidth, self.step, 1.0 / self.output_rate)
+        self.discrete: DiscreteGyro = discretize(self.state_space, self.step, self.rate_range, tolerance=tolerance)
+        d = self.discrete
+        self._step_map = pack_step_map(d.transition, d.euler_transition, d.sense_row, d.drive_row)
+        nominal_ss = state_space(population.model, count=1, **(nominal or {}))
+        self.nominal_scale_factor = complex(nominal_ss.sense_scale_factor()[0])
+        self.ratio_scale_factor = self.state_space.ratio_scale_factor()
+        self.ratio_at_rest = self.state_space.sense_drive_ratio(0.0)
+        n = population.count
+        self.state = np.zeros((n, 4))
+        self.oscillator = np.zeros((n, 2))
+        self.oscillator[:, 1] = 1.0  # (sin, cos) of the drive phase at t = 0
+        self.filter_state = np.zeros((n, 4), dtype=np.complex128)
+        self.saturation_count = np.zeros(n, dtype=np.int64)
+        self.step_index = 0
+
+    @staticmethod
+    def carrier_decimation(drive_frequency: float, output_rate: float, samples_per_period: int = 32) -> int:
+        """The decimation that gives at least ``samples_per_period`` integration steps per drive period."""
+        check_range("samples_per_period", samples_per_period, MIN_SAMPLES_PER_PERIOD, None)
+        period = 2.0 * np.pi / drive_frequency
+        return int(np.ceil(samples_per_period / (period * output_rate)))
+
+    @property
+    def count(self) -> int:
+        return self.population.count
+
+    @property
+    def time(self) -> float:
+        """Simulated time [s] at the current state."""
+        return self.step_index * self.step
+
+    def _check_carrier_resolution(self) -> None:
+        periods = 2.0 * np.pi / self.state_space.drive_frequency
+        samples = float(np.min(periods)) / self.step
+        if samples < MIN_SAMPLES_PER_PERIOD:
+            raise ValueError(
+                f"carrier step {self.step:.3g} s gives {samples:.1f} samples per drive period; carrier "
+                f"records need at least {MIN_SAMPLES_PER_PERIOD}: raise decimation to "
+                f"{self.carrier_decimation(float(np.max(self.state_space.drive_frequency)), self.output_rate)}"
+            )
+
+    def advance(
+        self,
+        samples: int,
+        rate: RateProfile | Callable[[NDArray[np.float64]], NDArray[np.float64]] | ArrayLike,
+        rate_dot: ArrayLike | None = None,
+        *,
+        record_carrier: bool = False,
+    ) -> GyroOutput:
+        """Advance all instances by ``samples`` output samples.
+
+        Parameters
+        ----------
+        rate : RateProfile, or array of shape (K,) or (N, K)
+            The true input rate: a profile (evaluated at the step midpoints), or the rate at each of the
+            K = samples·decimation integration steps, shared by all instances or per instance [rad/s].
+        rate_dot : array, optional
+            Ω' at the steps [rad/s²] when ``rate`` is an array (default: zero, no Euler term).
+        record_carrier : bool
+            Also return the drive and sense pick-offs at every integration step (needs >= 16 steps per
+            drive period).
+        """
+        samples = int(check_range("samples", samples, 1, None))
+        steps = samples * self.decimation
+        t_mid = (self.step_index + np.arange(steps) + 0.5) * self.step
+        if hasattr(rate, "rate") and hasattr(rate, "rate_dot"):
+            base = np.asarray(rate.rate(t_mid), dtype=np.float64)[None, :]
+            base_dot = np.asarray(rate.rate_dot(t_mid), dtype=np.float64)[None, :]
+        else:
+            base = np.atleast_2d(np.asarray(rate, dtype=np.float64))
+            if base.shape[1] != steps or base.shape[0] not in (1, self.count):
+                raise ValueError(
+                    f"rate has shape {np.shape(rate)}; expected ({steps},) or ({self.count}, {steps}) "
+                    f"for {samples} samples of {self.decimation} steps"
+                )
+            base_dot = (
+                np.zeros_like(base) if rate_dot is None else np.broadcast_to(np.atleast_2d(rate_dot), base.shape)
+            ).astype(np.float64)
+        if not (np.all(np.isfinite(base)) and np.all(np.isfinite(base_dot))):
+            raise ValueError("input rate contains NaN or infinite values; every sample must be finite")
+        if record_carrier:
+            self._check_carrier_resolution()
+        n = self.count
+        out = {name: np.empty((n, samples), dtype=np.complex128) for name in ("s", "d", "sf", "df")}
+        real = {name: np.empty((n, samples)) for name in ("raw", "rate", "quad", "felt")}
+        carrier = np.empty((n, 2, steps if record_carrier else 0))
+        noise_scale = self.drift_noise["rate_noise_density"] / np.sqrt(self.step)
+        advance_kernel(
+            self._step_map,
+            self.discrete.drive_rotation,
+            self.state,
+            self.oscillator,
+            self.filter_state,
+            self._section,
+            np.ascontiguousarray(base),
+            np.ascontiguousarray(base_dot),
+            self.drift_noise["rate_bias"],
+            self.drift_noise["drift_coefficient"],
+            self.drift_noise["drift_exponent"],
+            noise_scale,
+            self.population.noise_keys,
+            self.step_index,
+            self.step,
+            self.rate_range,
+            self.decimation,
+            self.nominal_scale_factor,
+            self.ratio_scale_factor,
+            self.ratio_at_rest,
+            real["raw"],
+            real["rate"],
+            real["quad"],
+            out["s"],
+            out["d"],
+            out["sf"],
+            out["df"],
+            real["felt"],
+            carrier,
+            self.saturation_count,
+        )
+        first = self.step_index
+        self.step_index += steps
+        sample_time = (first + (np.arange(samples) + 1) * self.decimation) * self.step
+        truth = base.reshape(base.shape[0], samples, self.decimation).mean(axis=2)
+        return GyroOutput(
+            time=sample_time,
+            true_rate=truth[0] if truth.shape[0] == 1 else truth,
+            felt_rate=real["felt"],
+            raw_rate=real["raw"],
+            rate=real["rate"],
+            quadrature=real["quad"],
+            sense_phasor=out["s"],
+            drive_phasor=out["d"],
+            sense_filtered=out["sf"],
+            drive_filtered=out["df"],
+            drive_amplitude=np.abs(out["d"]),
+            carrier=carrier if record_carrier else None,
+            carrier_time=(first + np.arange(steps)) * self.step if record_carrier else None,
+        )
