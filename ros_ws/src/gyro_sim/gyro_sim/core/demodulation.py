@@ -81,7 +81,9 @@ def quadrature_rate(
     return np.imag(ratio * np.conj(sf)) / np.abs(sf) ** 2
 
 
-def rate_response(ss: GyroStateSpace, frequency: ArrayLike, step: float, bandwidth: float) -> NDArray[np.complex128]:
+def rate_response(
+    ss: GyroStateSpace, frequency: ArrayLike, step: float, bandwidth: float | None
+) -> NDArray[np.complex128]:
     """Complex gain from a small rate modulation at ``frequency`` [Hz] to the calibrated rate, (N, F).
 
     The product of (a) the resonator's envelope response, from first-order perturbation of the steady
@@ -89,7 +91,7 @@ def rate_response(ss: GyroStateSpace, frequency: ArrayLike, step: float, bandwid
     C_s·(i(ωd ± ν) − A0)⁻¹·A_rate·X0 / C_d·X0, and the in-phase demodulator sees
     [P(ν)·conj(SF) + conj(P(−ν))·SF]/(2|SF|²); (b) the held input, sampled at step midpoints
     (sinc(νh/2)); (c) the integrate-and-dump over the step, stamped at its end (sinc(νh/2)·exp(−iνh/2));
-    (d) the Butterworth low-pass at the step rate.
+    (d) the Butterworth low-pass at the step rate (left out when ``bandwidth`` is None: the raw channel).
     """
     f = np.atleast_1d(np.asarray(frequency, dtype=np.float64))
     nu = 2.0 * np.pi * f
@@ -109,9 +111,27 @@ def rate_response(ss: GyroStateSpace, frequency: ArrayLike, step: float, bandwid
     half = nu * step / 2
     hold = np.sinc(half / np.pi)
     dump = np.sinc(half / np.pi) * np.exp(-1j * half)
-    section = lowpass_section(bandwidth, step)
-    _, lowpass = scipy.signal.sosfreqz(section[None, :], worN=f, fs=1.0 / step)
+    if bandwidth is None:
+        lowpass = np.ones_like(f, dtype=np.complex128)
+    else:
+        section = lowpass_section(bandwidth, step)
+        _, lowpass = scipy.signal.sosfreqz(section[None, :], worN=f, fs=1.0 / step)
     return mechanical * (hold * dump * lowpass)[None, :]
+
+
+def rate_noise_variance(
+    ss: GyroStateSpace, noise_density: ArrayLike, step: float, bandwidth: float | None, points: int = 4096
+) -> NDArray[np.float64]:
+    """Variance of the rate output due to white rate noise of density σ2 [(rad/s)/√Hz], shape (N,).
+
+    The held noise is a white sequence of variance σ2²/h, i.e. a flat two-sided density σ2² up to the
+    step's Nyquist frequency; the output variance is σ2²·∫|H(f)|² df over that band, with H from
+    :func:`rate_response`. Used for the Imu ``angular_velocity_covariance``.
+    """
+    nyquist = 0.5 / step
+    f = np.linspace(0.0, nyquist, points)
+    gain = np.abs(rate_response(ss, f, step, bandwidth)) ** 2
+    return np.asarray(noise_density, dtype=np.float64) ** 2 * 2.0 * np.trapezoid(gain, f, axis=-1)
 
 
 @dataclass(frozen=True)
