@@ -195,8 +195,14 @@ def _monomial_coefficients(values: NDArray, degree: int) -> NDArray:
     return np.einsum("kp,nk...->np...", conversion, cheb)
 
 
-def _state_scaling(ss: GyroStateSpace) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _drive_scale(ss: GyroStateSpace) -> NDArray[np.float64]:
+    # The steady drive amplitude sets the state's scale; an undriven (free) resonator has none: use 1 m.
     amplitude = np.abs(ss.steady_state_phasor(0.0) @ ss.drive_pickoff)
+    return np.where(amplitude > 0, amplitude, 1.0)
+
+
+def _state_scaling(ss: GyroStateSpace) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    amplitude = _drive_scale(ss)
     w = ss.drive_frequency
     rows = np.stack([1 / amplitude, 1 / amplitude, 1 / (w * amplitude), 1 / (w * amplitude)], axis=1)
     cols = np.concatenate([1 / rows, np.ones((ss.count, 2))], axis=1)
@@ -313,7 +319,7 @@ def _verify(
     # Chebyshev interpolation error peaks at the range ends and near the extrema of T_{degree+1}.
     checks = np.unique(np.r_[-1.0, 1.0, np.cos(np.pi * np.arange(degree + 2) / (degree + 1)), 0.37])
     worst = 0.0
-    sense_scale = cols[subset] / np.abs(sub.steady_state_phasor(0.0) @ sub.drive_pickoff)[:, None]
+    sense_scale = cols[subset] / _drive_scale(sub)[:, None]
     for u in checks:
         rate = u * result.rate_range
         exact, sense_exact, drive_exact = exact_step(sub, result.step, rate)

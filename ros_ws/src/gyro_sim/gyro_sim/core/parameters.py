@@ -26,6 +26,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Any
 
+import numpy as np
+
 __all__ = [
     "DRIFT_NOISE_SPECS",
     "MASS_SPRING_SPECS",
@@ -47,7 +49,7 @@ def check_finite(name: str, value: Any) -> float:
     except (TypeError, ValueError):
         raise ValueError(f"{name}={value!r} is not a number; a finite real value is required") from None
     if not math.isfinite(number):
-        raise ValueError(f"{name}={value!r} is not finite; a finite real value is required")
+        raise ValueError(f"{name}={number!r} is not finite; a finite real value is required")
     return number
 
 
@@ -69,15 +71,17 @@ def check_range(
         Naming the parameter, the value and the allowed range, e.g.
         ``mass=-1.0 kg is outside the allowed range (0, inf) kg``.
     """
-    number = check_finite(name, value)
+    suffix = f" {unit}" if unit and unit != "1" else ""
+    allowed = f"{_interval_text(minimum, maximum, min_inclusive, max_inclusive)}{suffix}"
+    shown = repr(float(value)) if isinstance(value, (int, float, np.floating, np.integer)) else repr(value)
+    try:
+        number = check_finite(name, value)
+    except ValueError as error:
+        raise ValueError(f"{error}; allowed: {allowed}") from None
     low_ok = minimum is None or (number >= minimum if min_inclusive else number > minimum)
     high_ok = maximum is None or (number <= maximum if max_inclusive else number < maximum)
     if not (low_ok and high_ok):
-        suffix = f" {unit}" if unit else ""
-        raise ValueError(
-            f"{name}={value!r}{suffix} is outside the allowed range "
-            f"{_interval_text(minimum, maximum, min_inclusive, max_inclusive)}{suffix}"
-        )
+        raise ValueError(f"{name}={shown}{suffix} is outside the allowed range {allowed}")
     return number
 
 

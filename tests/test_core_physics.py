@@ -1,0 +1,237 @@
+"""Proofs 2-4: closed forms of ring_model.md §5, the thesis' stated behaviour, and the demodulators.
+
+Every quantity here is measured on the emulator's own time response (the exact stepping kernel) and
+compared with a formula written independently in gyro_sim.core.closed_forms or taken from the thesis.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from gyro_sim.core import closed_forms
+from gyro_sim.core.demodulation import peak_pick, rate_response
+from gyro_sim.core.discretization import discretize
+from gyro_sim.core.parameters import DriftNoiseParameters
+from gyro_sim.core.population import Population
+from gyro_sim.core.rate_profiles import ConstantRate, SinusoidalRate
+from gyro_sim.core.resonators import state_space
+from gyro_sim.core.simulator import GyroSimulator
+
+QUIET = DriftNoiseParameters.none().as_dict()
+THESIS_W = 164536.0
+TWO_PI = 2 * np.pi
+# ring_model.md §5 test configuration: ω0 = 2π·1 kHz, Ω = 2π·5 rad/s, ξ = 0.01 (Q = 50).
+CHECK_W = TWO_PI * 1000.0
+CHECK_RATE = TWO_PI * 5.0
+
+
+def simulator(model: str, values: dict, count: int | None = None, **kwargs) -> GyroSimulator:
+    n = count or max((np.size(v) for v in values.values()), default=1)
+    population = Population.draw(model, n, fixed=QUIET)
+    parameters = {**population.parameters, **{k: np.broadcast_to(v, (n,)).astype(float) for k, v in values.items()}}
+    population = dataclasses.replace(population, parameters=parameters)
+    return GyroSimulator(population, **kwargs)
+
+
+def steady_ratio(sim: GyroSimulator, rate: float, seconds: float) -> np.ndarray:
+    """|sense/drive| of the low-passed phasors, averaged over the last tenth of the run."""
+    out = sim.advance(round(seconds * sim.output_rate), ConstantRate(rate))
+    tail = out.time >= 0.9 * seconds
+    return np.abs(out.sense_filtered[:, tail] / out.drive_filtered[:, tail]).mean(axis=1)
+
+
+def test_matched_ratio_mass_spring_is_2_rate_q_over_omega() -> None:
+    rate = TWO_PI
+    ratio = steady_ratio(simulator("mass_spring", {}, 1), rate, 0.3)
+    expected = closed_forms.matched_ratio_mass_spring(rate, 1000.0, THESIS_W)
+    assert expected == pytest.approx(2 * rate * 1000.0 / THESIS_W, rel=1e-6)
+    assert ratio[0] == pytest.approx(expected, rel=1e-3)
+
+
+def test_matched_ratio_ring_is_gamma_rate_q_over_omega() -> None:
+    values = {"natural_frequency": CHECK_W, "drive_damping_ratio": 0.01, "sense_damping_ratio": 0.01}
+    ratio = steady_ratio(simulator("ring", values, 1), CHECK_RATE, 0.3)
+    assert closed_forms.matched_ratio_ring(CHECK_RATE, 0.01, CHECK_W) == pytest.approx(0.39999969, rel=1e-7)
+    assert ratio[0] == pytest.approx(0.4, rel=1e-3)
+
+
+def test_mismatch_formula_at_thesis_mismatches() -> None:
+    mismatch = np.array([0.0, 1e-4, 2e-4, 3e-4])
+    ratio = steady_ratio(simulator("mass_spring", {"frequency_mismatch": mismatch}), TWO_PI, 0.3)
+    expected = closed_forms.mismatch_ratio(TWO_PI, THESIS_W, THESIS_W * (1 + mismatch), 1000.0)
+    np.testing.assert_allclose(ratio, expected, rtol=5e-3)
+
+
+def test_drive_time_constant_is_2q_over_omega_and_settles_by_40_ms() -> None:
+    sim = simulator(
+        "mass_spring", {}, 1, output_rate=1000.0, decimation=GyroSimulator.carrier_decimation(THESIS_W, 1e3)
+    )
+    out = sim.advance(120, ConstantRate(0.0), record_carrier=True)
+    envelope = peak_pick(out.carrier_time, out.carrier[0, 0], THESIS_W)
+    final = closed_forms.drive_amplitude(sim.state_space.force_input[0, 2], 1000.0, THESIS_W)
+    fit = (envelope.time > 0.004) & (envelope.time < 0.04)
+    slope = np.polyfit(envelope.time[fit], np.log(1 - np.abs(envelope.amplitude[fit]) / final), 1)[0]
+    assert -1 / slope == pytest.approx(closed_forms.drive_time_constant(1000.0, THESIS_W), rel=1e-2)
+    # Thesis Fig. 2-3: "the vibration amplitude of the proof mass reaches a steady-state after about 0.04 s".
+    settled = envelope.time[np.argmax(np.abs(envelope.amplitude) >= 0.95 * final)]
+    assert 0.03 <= settled <= 0.05
+
+
+def test_sense_amplitude_falls_with_mismatch_more_than_drive() -> None:
+    """Thesis Fig. 2-6: raising the mismatch from 0 to 0.03 % lowers the sense response, the drive hardly."""
+    mismatch = np.array([0.0, 1e-4, 2e-4, 3e-4])
+    sim = simulator("mass_spring", {"frequency_mismatch": mismatch})
+    out = sim.advance(300, ConstantRate(TWO_PI))
+    sense = np.abs(out.sense_filtered[:, -30:]).mean(axis=1)
+    drive = np.abs(out.drive_filtered[:, -30:]).mean(axis=1)
+    assert np.all(np.diff(sense) < 0)
+    assert sense[-1] / sense[0] < 0.9
+    assert abs(drive[-1] / drive[0] - 1) < 0.25 * (1 - sense[-1] / sense[0])
+
+
+def _free_transition(model: str, values: dict, rate: float) -> tuple[np.ndarray, float]:
+    ss = state_space(model, count=1, **values)
+    ss = dataclasses.replace(ss, force_input=np.zeros_like(ss.force_input))
+    step = TWO_PI / float(ss.drive_frequency[0]) / 32
+    discrete = discretize(ss, step, 40.0)
+    return discrete.transition_at(rate)[0, :, :4], step
+
+
+@pytest.mark.parametrize(
+    ("model", "values", "expected_split"),
+    [
+        ("mass_spring", {"drive_quality_factor": 1e9, "sense_quality_factor": 1e9}, 2 * CHECK_RATE),
+        (
+            "ring",
+            {"natural_frequency": CHECK_W, "drive_damping_ratio": 1e-9, "sense_damping_ratio": 1e-9},
+            1.6 * CHECK_RATE,
+        ),
+    ],
+)
+def test_frequency_splitting_with_rate(model: str, values: dict, expected_split: float) -> None:
+    if model == "mass_spring":
+        values = {**values, "drive_natural_frequency": CHECK_W}
+    phi, step = _free_transition(model, values, CHECK_RATE)
+    # Conjugate pairs: sorted |angle| is (a, a, b, b); one of each pair.
+    frequencies = np.sort(np.abs(np.angle(np.linalg.eigvals(phi))) / step)[::2]
+    if model == "mass_spring":
+        low, high = closed_forms.rate_split_mass_spring(CHECK_W, CHECK_RATE)
+        np.testing.assert_allclose(frequencies, [low, high], rtol=1e-8)
+    assert frequencies[1] - frequencies[0] == pytest.approx(expected_split, rel=1e-6)
+    assert closed_forms.rate_split_ring(CHECK_W, CHECK_RATE) == pytest.approx(10.053 * 5, rel=1e-4)
+
+
+@pytest.mark.parametrize("centrifugal", [1.0, -0.8])
+def test_bryan_factor_of_free_ring_is_minus_0_4(centrifugal: float) -> None:
+    values = {
+        "natural_frequency": CHECK_W,
+        "drive_damping_ratio": 1e-9,
+        "sense_damping_ratio": 1e-9,
+        "centrifugal_coefficient": centrifugal,
+    }
+    phi, step = _free_transition("ring", values, CHECK_RATE)
+    x = np.array([1.0, 0.0, 0.0, 0.0])
+    per_period = 32
+    periods = 400
+    samples = np.empty((periods * per_period, 4))
+    for k in range(samples.shape[0]):
+        samples[k] = x
+        x = phi @ x
+    # Orbit principal axis in (q1, q2) per drive period; the pattern angle is half of it for n = 2.
+    q = samples[:, :2].reshape(periods, per_period, 2)
+    cov = np.einsum("pki,pkj->pij", q, q)
+    axis = 0.5 * np.arctan2(2 * cov[:, 0, 1], cov[:, 0, 0] - cov[:, 1, 1])
+    pattern = np.unwrap(axis * 2) / 2 / 2
+    t = (np.arange(periods) + 0.5) * per_period * step
+    rate = np.polyfit(t, pattern, 1)[0]
+    assert rate / CHECK_RATE == pytest.approx(closed_forms.bryan_factor(2), rel=1e-3)
+
+
+def test_quadrature_is_90_degrees_from_coriolis() -> None:
+    # One imperfect ring (principal axes at 22.5°, where sin 4θ = 1), at rest and turning: the Coriolis
+    # signal is what the rate adds to the sense/drive ratio.
+    ring = {"natural_frequency": CHECK_W, "mass_mismatch": 1e-3, "principal_axis_angle": np.pi / 8}
+    c = simulator("ring", ring, 1).advance(300, ConstantRate(CHECK_RATE))
+    q = simulator("ring", ring, 1).advance(300, ConstantRate(0.0))
+    ratio_q = (q.sense_filtered / q.drive_filtered)[0, -1]
+    ratio_c = (c.sense_filtered / c.drive_filtered)[0, -1] - ratio_q
+    angle = np.degrees(np.angle(ratio_q / ratio_c))
+    assert abs(abs(angle) - 90.0) < 1.0
+    # The quadrature channel carries it, the calibrated rate rejects it.
+    assert abs(q.quadrature[0, -1]) > 1.0
+    assert abs(q.rate[0, -1]) < 1e-3 * abs(q.quadrature[0, -1])
+    # Magnitude ≈ Δω·sin(4θ)/(γΩ) per unit rate: Δω = ω·δm/2 (ring_model.md §5.9).
+    expected = CHECK_W * 1e-3 / 2 * np.sin(4 * np.pi / 8) / 1.6
+    assert abs(q.quadrature[0, -1]) == pytest.approx(expected, rel=2e-2)
+
+
+@pytest.mark.parametrize("model", ["mass_spring", "ring"])
+@pytest.mark.parametrize("rate", [TWO_PI, -10.0, 0.3])
+def test_iq_rate_recovers_constant_rate(model: str, rate: float) -> None:
+    values = (
+        {"frequency_mismatch": np.array([0.0, 1e-4, 3e-4])}
+        if model == "mass_spring"
+        else {"mass_mismatch": np.array([0.0, 1e-4, 1e-3]), "principal_axis_angle": np.array([0.0, 0.1, -0.3])}
+    )
+    sim = simulator(model, values)
+    out = sim.advance(400, ConstantRate(rate))
+    settled = out.rate[:, out.time > 0.3].mean(axis=1)
+    np.testing.assert_allclose(settled, rate, rtol=1e-3)
+
+
+def test_sinusoidal_rate_tracked_with_documented_gain_and_phase() -> None:
+    frequency = 5.0
+    sim = simulator("mass_spring", {"frequency_mismatch": np.array([0.0, 2e-4])}, output_rate=1000.0)
+    out = sim.advance(2500, SinusoidalRate(amplitude=1.0, frequency=frequency))
+    keep = out.time > 1.0
+    t = out.time[keep]
+    basis = np.stack([np.cos(TWO_PI * frequency * t), np.sin(TWO_PI * frequency * t), np.ones_like(t)], 1)
+    for i in range(sim.count):
+        (a, b, _), *_ = np.linalg.lstsq(basis, out.rate[i, keep], rcond=None)
+        measured = complex(b, a)  # response to sin: b·sin + a·cos = Im((b + ia)·e^{iνt})
+        predicted = rate_response(sim.state_space.select([i]), frequency, sim.step, sim.demodulator_bandwidth)[0, 0]
+        assert abs(measured) == pytest.approx(abs(predicted), rel=1e-2)
+        assert np.degrees(abs(np.angle(measured / predicted))) < 1.0
+        assert abs(predicted) < 0.99  # the resonator's own envelope bandwidth is visible at 5 Hz
+
+
+def test_peak_picking_and_iq_agree_on_the_envelope() -> None:
+    sim = simulator(
+        "mass_spring",
+        {"frequency_mismatch": 1e-4},
+        1,
+        output_rate=1000.0,
+        decimation=GyroSimulator.carrier_decimation(THESIS_W, 1000.0, 32),
+    )
+    sim.advance(150, ConstantRate(TWO_PI))
+    out = sim.advance(20, ConstantRate(TWO_PI), record_carrier=True)
+    envelope = peak_pick(out.carrier_time, out.carrier[0, 1], THESIS_W, float(np.angle(sim.nominal_scale_factor)))
+    assert np.all(envelope.amplitude > 0)  # positive rate, positive sign
+    assert envelope.amplitude.mean() == pytest.approx(np.abs(out.sense_filtered[0]).mean(), rel=1e-3)
+    negative = simulator("mass_spring", {"frequency_mismatch": 1e-4}, 1, decimation=sim.decimation)
+    negative.advance(150, ConstantRate(-TWO_PI))
+    out = negative.advance(5, ConstantRate(-TWO_PI), record_carrier=True)
+    envelope = peak_pick(out.carrier_time, out.carrier[0, 1], THESIS_W, float(np.angle(sim.nominal_scale_factor)))
+    assert np.all(envelope.amplitude < 0)
+
+
+def test_raw_rate_shows_uncalibrated_scale_factor_error() -> None:
+    """Raw = instance sense amplitude / nominal scale factor, from the transfer functions of §4.1."""
+    mismatch = np.array([0.0, 3e-4])
+    sim = simulator("mass_spring", {"frequency_mismatch": mismatch})
+    out = sim.advance(300, ConstantRate(TWO_PI))
+    raw = out.raw_rate[:, -50:].mean(axis=1)
+    s = 1j * THESIS_W
+    wy = THESIS_W * (1 + mismatch)
+
+    def sense_amplitude(rate: float, wy: np.ndarray) -> np.ndarray:
+        dx = s**2 + THESIS_W / 1000.0 * s + THESIS_W**2 - rate**2
+        dy = s**2 + wy / 1000.0 * s + wy**2 - rate**2
+        return np.abs(-2 * rate * s / (dx * dy + 4 * rate**2 * s**2))  # |Q2/F1| per unit force/mass
+
+    nominal_per_rate = sense_amplitude(1e-6, np.array([THESIS_W]))[0] / 1e-6
+    expected = sense_amplitude(TWO_PI, wy) / nominal_per_rate
+    np.testing.assert_allclose(raw, expected, rtol=1e-3)
+    assert raw[1] / TWO_PI < 0.9  # a 0.03 % mismatch costs more than 10 % of scale factor uncalibrated
