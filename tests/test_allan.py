@@ -6,6 +6,7 @@ import allantools
 import numpy as np
 import pytest
 from allantools import ci as allantools_ci
+
 from gyro_uq.allan import (
     BIAS_INSTABILITY_FACTOR,
     angle_random_walk,

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import scipy.signal
 import scipy.stats
+
 from gyro_sim.core.demodulation import peak_pick, rate_response
 from gyro_sim.core.parameters import MassSpringParameters, RingParameters, ring_from_geometry
 from gyro_sim.core.population import Population, Uncertainty, unit_samples

@@ -10,6 +10,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+
 from gyro_sim.core import closed_forms
 from gyro_sim.core.demodulation import peak_pick, rate_response
 from gyro_sim.core.discretization import discretize

@@ -7,6 +7,8 @@ import json
 
 import numpy as np
 import pytest
+from scipy import stats
+
 from gyro_uq.statistics import (
     EnsembleAccumulator,
     RunningMoments,
@@ -17,7 +19,6 @@ from gyro_uq.statistics import (
     temporal_convergence,
     time_index_from_stamp,
 )
-from scipy import stats
 
 RTOL = 1e-12
 

@@ -151,8 +151,6 @@ def advance_kernel(
     inv_nominal = 1.0 / abs(nominal_scale_factor)
     for i in prange(n):
         x = np.empty(6)
-        weight = np.empty((n_orders + 1, 6))
-        acc = np.empty(8)
         x[0] = state[i, 0]
         x[1] = state[i, 1]
         x[2] = state[i, 2]
@@ -206,24 +204,29 @@ def advance_kernel(
 
             # One pass gives the new state and this step's demodulation integrals: rows of the packed
             # map weighted by u^o·x_j (and Ω'·x_j for the Euler term).
+            # Scalar accumulators: the compiler keeps them in registers (an array would alias step_map).
+            acc0 = acc1 = acc2 = acc3 = acc4 = acc5 = acc6 = acc7 = 0.0
             power = 1.0
-            for o in range(n_orders):
-                for j in range(6):
-                    weight[o, j] = power * x[j]
-                power *= u
-            for j in range(6):
-                weight[n_orders, j] = omega_dot * x[j]
-            for r in range(8):
-                acc[r] = 0.0
             for o in range(n_orders + 1):
+                if o == n_orders:
+                    power = omega_dot
+                    if power == 0.0:
+                        break
                 for j in range(6):
-                    wj = weight[o, j]
-                    for r in range(8):
-                        acc[r] += step_map[i, o, j, r] * wj
+                    wj = power * x[j]
+                    acc0 += step_map[i, o, j, 0] * wj
+                    acc1 += step_map[i, o, j, 1] * wj
+                    acc2 += step_map[i, o, j, 2] * wj
+                    acc3 += step_map[i, o, j, 3] * wj
+                    acc4 += step_map[i, o, j, 4] * wj
+                    acc5 += step_map[i, o, j, 5] * wj
+                    acc6 += step_map[i, o, j, 6] * wj
+                    acc7 += step_map[i, o, j, 7] * wj
+                power *= u
             # The integrals are referred to the drive phase at the step start: multiply by exp(−iωd·t_k).
             phase = complex(x[5], -x[4])
-            zs = phase * complex(acc[4], acc[5])
-            zd = phase * complex(acc[6], acc[7])
+            zs = phase * complex(acc4, acc5)
+            zd = phase * complex(acc6, acc7)
 
             # Second-order low-pass (transposed direct form II), state carried across calls.
             ys = b0 * zs + ws1
@@ -261,10 +264,10 @@ def advance_kernel(
 
             s_next = r00 * x[4] + r01 * x[5]
             c_next = r10 * x[4] + r11 * x[5]
-            x[0] = acc[0]
-            x[1] = acc[1]
-            x[2] = acc[2]
-            x[3] = acc[3]
+            x[0] = acc0
+            x[1] = acc1
+            x[2] = acc2
+            x[3] = acc3
             x[4] = s_next
             x[5] = c_next
             if (index + 1) % _RENORMALISE_EVERY == 0:
