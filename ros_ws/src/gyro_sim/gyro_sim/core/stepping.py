@@ -150,13 +150,13 @@ def advance_kernel(
     nominal_conj = nominal_scale_factor.conjugate()
     inv_nominal = 1.0 / abs(nominal_scale_factor)
     for i in prange(n):
-        x = np.empty(6)
-        x[0] = state[i, 0]
-        x[1] = state[i, 1]
-        x[2] = state[i, 2]
-        x[3] = state[i, 3]
-        x[4] = oscillator[i, 0]
-        x[5] = oscillator[i, 1]
+        coefficients = step_map[i]
+        x0 = state[i, 0]
+        x1 = state[i, 1]
+        x2 = state[i, 2]
+        x3 = state[i, 3]
+        x4 = oscillator[i, 0]
+        x5 = oscillator[i, 1]
         r00 = drive_rotation[i, 0, 0]
         r01 = drive_rotation[i, 0, 1]
         r10 = drive_rotation[i, 1, 0]
@@ -199,12 +199,13 @@ def advance_kernel(
             u = omega * inv_range
             omega_dot = base_rate_dot[row, k]
             if record_carrier:
-                carrier[i, 0, k] = x[0]
-                carrier[i, 1, k] = x[1]
+                carrier[i, 0, k] = x0
+                carrier[i, 1, k] = x1
 
             # One pass gives the new state and this step's demodulation integrals: rows of the packed
             # map weighted by u^o·x_j (and Ω'·x_j for the Euler term).
-            # Scalar accumulators: the compiler keeps them in registers (an array would alias step_map).
+            # Scalar accumulators and state: the compiler keeps them in registers (arrays would alias
+            # step_map and be reloaded on every multiply-add).
             acc0 = acc1 = acc2 = acc3 = acc4 = acc5 = acc6 = acc7 = 0.0
             power = 1.0
             for o in range(n_orders + 1):
@@ -212,19 +213,24 @@ def advance_kernel(
                     power = omega_dot
                     if power == 0.0:
                         break
-                for j in range(6):
-                    wj = power * x[j]
-                    acc0 += step_map[i, o, j, 0] * wj
-                    acc1 += step_map[i, o, j, 1] * wj
-                    acc2 += step_map[i, o, j, 2] * wj
-                    acc3 += step_map[i, o, j, 3] * wj
-                    acc4 += step_map[i, o, j, 4] * wj
-                    acc5 += step_map[i, o, j, 5] * wj
-                    acc6 += step_map[i, o, j, 6] * wj
-                    acc7 += step_map[i, o, j, 7] * wj
+                w0 = power * x0
+                w1 = power * x1
+                w2 = power * x2
+                w3 = power * x3
+                w4 = power * x4
+                w5 = power * x5
+                c = coefficients[o]
+                acc0 += c[0, 0] * w0 + c[1, 0] * w1 + c[2, 0] * w2 + c[3, 0] * w3 + c[4, 0] * w4 + c[5, 0] * w5
+                acc1 += c[0, 1] * w0 + c[1, 1] * w1 + c[2, 1] * w2 + c[3, 1] * w3 + c[4, 1] * w4 + c[5, 1] * w5
+                acc2 += c[0, 2] * w0 + c[1, 2] * w1 + c[2, 2] * w2 + c[3, 2] * w3 + c[4, 2] * w4 + c[5, 2] * w5
+                acc3 += c[0, 3] * w0 + c[1, 3] * w1 + c[2, 3] * w2 + c[3, 3] * w3 + c[4, 3] * w4 + c[5, 3] * w5
+                acc4 += c[0, 4] * w0 + c[1, 4] * w1 + c[2, 4] * w2 + c[3, 4] * w3 + c[4, 4] * w4 + c[5, 4] * w5
+                acc5 += c[0, 5] * w0 + c[1, 5] * w1 + c[2, 5] * w2 + c[3, 5] * w3 + c[4, 5] * w4 + c[5, 5] * w5
+                acc6 += c[0, 6] * w0 + c[1, 6] * w1 + c[2, 6] * w2 + c[3, 6] * w3 + c[4, 6] * w4 + c[5, 6] * w5
+                acc7 += c[0, 7] * w0 + c[1, 7] * w1 + c[2, 7] * w2 + c[3, 7] * w3 + c[4, 7] * w4 + c[5, 7] * w5
                 power *= u
             # The integrals are referred to the drive phase at the step start: multiply by exp(−iωd·t_k).
-            phase = complex(x[5], -x[4])
+            phase = complex(x5, -x4)
             zs = phase * complex(acc4, acc5)
             zd = phase * complex(acc6, acc7)
 
@@ -250,11 +256,12 @@ def advance_kernel(
                 # quadrature_rate), inlined because they cost more than the step in numpy.
                 mean_sense = sum_sense * inv_decimation
                 projection = (mean_sense * nominal_conj).real
-                magnitude = abs(mean_sense) * inv_nominal
+                magnitude = math.sqrt(mean_sense.real**2 + mean_sense.imag**2) * inv_nominal
                 out_raw_rate[i, m] = magnitude if projection >= 0.0 else -magnitude
-                if projection == 0.0 and magnitude == 0.0:
-                    out_raw_rate[i, m] = 0.0
-                ratio = ys / yd
+                # ys/yd as ys·conj(yd)/|yd|²: one real division instead of a guarded complex one.
+                drive_power = yd.real * yd.real + yd.imag * yd.imag
+                # Before the drive has moved at all (the very first step from rest) there is no ratio.
+                ratio = ys * yd.conjugate() * (1.0 / drive_power) if drive_power > 0.0 else rest
                 out_rate[i, m] = ((ratio - rest) * sf_conj).real * inv_sf_sq
                 out_quadrature[i, m] = (ratio * sf_conj).imag * inv_sf_sq
                 sum_sense = 0.0j
@@ -262,26 +269,26 @@ def advance_kernel(
                 sum_rate = 0.0
                 m += 1
 
-            s_next = r00 * x[4] + r01 * x[5]
-            c_next = r10 * x[4] + r11 * x[5]
-            x[0] = acc0
-            x[1] = acc1
-            x[2] = acc2
-            x[3] = acc3
-            x[4] = s_next
-            x[5] = c_next
+            s_next = r00 * x4 + r01 * x5
+            c_next = r10 * x4 + r11 * x5
+            x0 = acc0
+            x1 = acc1
+            x2 = acc2
+            x3 = acc3
+            x4 = s_next
+            x5 = c_next
             if (index + 1) % _RENORMALISE_EVERY == 0:
                 # Keep the drive oscillator on the unit circle (rounding drifts its amplitude); tied to
                 # the global step index so that chunking a run differently changes no bit.
-                norm = math.sqrt(x[4] * x[4] + x[5] * x[5])
-                x[4] /= norm
-                x[5] /= norm
-        state[i, 0] = x[0]
-        state[i, 1] = x[1]
-        state[i, 2] = x[2]
-        state[i, 3] = x[3]
-        oscillator[i, 0] = x[4]
-        oscillator[i, 1] = x[5]
+                norm = math.sqrt(x4 * x4 + x5 * x5)
+                x4 /= norm
+                x5 /= norm
+        state[i, 0] = x0
+        state[i, 1] = x1
+        state[i, 2] = x2
+        state[i, 3] = x3
+        oscillator[i, 0] = x4
+        oscillator[i, 1] = x5
         filter_state[i, 0] = ws1
         filter_state[i, 1] = ws2
         filter_state[i, 2] = wd1
