@@ -75,11 +75,16 @@ def solve_reference(
     return Trajectory(times, out, evaluations)
 
 
-def rk4_fixed_step(ss: GyroStateSpace, profile: RateProfile, duration: float, step: float) -> Trajectory:
-    """Classical RK4 at a fixed step [s] from rest, all instances at once, every step recorded."""
+def rk4_fixed_step(
+    ss: GyroStateSpace, profile: RateProfile, duration: float, step: float, *, check_resolution: bool = True
+) -> Trajectory:
+    """Classical RK4 at a fixed step [s] from rest, all instances at once, every step recorded.
+
+    ``check_resolution=False`` lets a benchmark show what a too-coarse step does (the thesis' 10 µs).
+    """
     h = check_range("step", step, 0.0, None, min_inclusive=False, unit="s")
     period = 2.0 * np.pi / float(np.max(ss.drive_frequency))
-    if period / h < MIN_SAMPLES_PER_PERIOD:
+    if check_resolution and period / h < MIN_SAMPLES_PER_PERIOD:
         raise ValueError(
             f"step={h:g} s gives {period / h:.1f} steps per drive period; RK4 needs at least "
             f"{MIN_SAMPLES_PER_PERIOD} to resolve the drive"

@@ -8,8 +8,8 @@ quadrature channel and the demodulated phasors; carrier-resolution pick-offs onl
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, fields
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -95,6 +95,15 @@ class GyroSimulator:
         specification defaults updated with the population's nominal values given here.
     tolerance : float
         Allowed scaled error of the rate expansion per step.
+    parameter_drift : dict, optional
+        Thesis eq. 2.10 applied to resonator parameters (the thesis drifts the mismatch and Q, or the
+        mass mismatch and damping ratio): parameter p drifts as p + σ1_p·(exp(a_d·t) − 1) with σ1_p
+        given here in p's units (scalar or per instance) and a_d the instance's ``drift_exponent``. The
+        random part σ2·ζ of the thesis model is the instance's own draw (its spread in the population).
+        The matrices are rebuilt every ``parameter_update_interval`` seconds (piecewise constant, at the
+        interval's midpoint); the calibration stays the factory one, so the drift shows as rate error.
+    parameter_update_interval : float
+        [s], rounded to whole output samples.
     """
 
     def __init__(
@@ -107,6 +116,8 @@ class GyroSimulator:
         demodulator_bandwidth: float = 50.0,
         nominal: dict[str, float] | None = None,
         tolerance: float = 1e-10,
+        parameter_drift: Mapping[str, ArrayLike] | None = None,
+        parameter_update_interval: float = 0.01,
     ) -> None:
         self.output_rate = check_range("output_rate", output_rate, 0.0, None, min_inclusive=False, unit="Hz")
         self.decimation = int(check_range("decimation", decimation, 1, None))
@@ -119,9 +130,13 @@ class GyroSimulator:
         self.drift_noise = validate_batch(DRIFT_NOISE_SPECS, population.drift_noise, population.count)
         self.demodulator_bandwidth = float(demodulator_bandwidth)
         self._section = lowpass_section(demodulator_bandwidth, self.step, 1.0 / self.output_rate)
-        self.discrete: DiscreteGyro = discretize(self.state_space, self.step, self.rate_range, tolerance=tolerance)
-        d = self.discrete
-        self._step_map = pack_step_map(d.transition, d.euler_transition, d.sense_row, d.drive_row)
+        self.tolerance = tolerance
+        self._discretize(self.state_space)
+        self.parameter_drift = self._check_drift(parameter_drift or {})
+        interval = check_range(
+            "parameter_update_interval", parameter_update_interval, 0.0, None, min_inclusive=False, unit="s"
+        )
+        self._update_samples = max(1, round(interval * self.output_rate))
         nominal_ss = state_space(population.model, count=1, **(nominal or {}))
         self.nominal_scale_factor = complex(nominal_ss.sense_scale_factor()[0])
         self.ratio_scale_factor = self.state_space.ratio_scale_factor()
@@ -133,6 +148,32 @@ class GyroSimulator:
         self.filter_state = np.zeros((n, 4), dtype=np.complex128)
         self.saturation_count = np.zeros(n, dtype=np.int64)
         self.step_index = 0
+
+    def _discretize(self, ss: GyroStateSpace) -> None:
+        self.discrete: DiscreteGyro = discretize(ss, self.step, self.rate_range, tolerance=self.tolerance)
+        d = self.discrete
+        self._step_map = pack_step_map(d.transition, d.euler_transition, d.sense_row, d.drive_row)
+
+    def _check_drift(self, drift: Mapping[str, ArrayLike]) -> dict[str, NDArray[np.float64]]:
+        allowed = set(self.population.parameters)
+        unknown = sorted(set(drift) - allowed)
+        if unknown:
+            raise ValueError(f"parameter_drift names unknown parameter(s) {unknown}; allowed: {sorted(allowed)}")
+        out = {}
+        for name, value in drift.items():
+            array = np.broadcast_to(np.asarray(value, dtype=np.float64), (self.count,)).copy()
+            if not np.all(np.isfinite(array)):
+                raise ValueError(f"parameter_drift[{name!r}] contains NaN or infinite values; finite values required")
+            if np.any(array != 0.0):
+                out[name] = array
+        return out
+
+    def _drifted_state_space(self, time: float) -> GyroStateSpace:
+        growth = np.expm1(self.drift_noise["drift_exponent"] * time)
+        values = dict(self.population.parameters)
+        for name, coefficient in self.parameter_drift.items():
+            values[name] = values[name] + coefficient * growth
+        return state_space(self.population.model, **values)
 
     @staticmethod
     def carrier_decimation(drive_frequency: float, output_rate: float, samples_per_period: int = 32) -> int:
@@ -201,6 +242,33 @@ class GyroSimulator:
             raise ValueError("input rate contains NaN or infinite values; every sample must be finite")
         if record_carrier:
             self._check_carrier_resolution()
+        if self.parameter_drift:
+            parts = []
+            done = 0
+            while done < samples:
+                sample_index = self.step_index // self.decimation
+                if sample_index % self._update_samples == 0 or done == 0:
+                    interval_start = (sample_index // self._update_samples) * self._update_samples
+                    midpoint = (interval_start + 0.5 * self._update_samples) / self.output_rate
+                    self._discretize(self._drifted_state_space(midpoint))
+                count = min(samples - done, self._update_samples - sample_index % self._update_samples)
+                columns = slice(done * self.decimation, (done + count) * self.decimation)
+                parts.append(self._run(count, base[:, columns], base_dot[:, columns], record_carrier))
+                done += count
+            return GyroOutput(
+                **{
+                    f.name: None
+                    if getattr(parts[0], f.name) is None
+                    else np.concatenate([getattr(p, f.name) for p in parts], axis=-1)
+                    for f in fields(GyroOutput)
+                }
+            )
+        return self._run(samples, base, base_dot, record_carrier)
+
+    def _run(
+        self, samples: int, base: NDArray[np.float64], base_dot: NDArray[np.float64], record_carrier: bool
+    ) -> GyroOutput:
+        steps = samples * self.decimation
         n = self.count
         out = {name: np.empty((n, samples), dtype=np.complex128) for name in ("s", "d", "sf", "df")}
         real = {name: np.empty((n, samples)) for name in ("raw", "rate", "quad", "felt")}

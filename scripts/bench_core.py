@@ -1,0 +1,167 @@
+#!/usr/bin/env python3
+"""Benchmark of the gyro_sim core: throughput, accuracy and memory, measured side by side in one run.
+
+Prints simulated seconds per wall second (real-time factor, RTF) of the exact batched scheme at 1 kHz
+output and at carrier resolution (32 steps per drive period) for growing instance counts, with
+per-instance randomised parameters (frequency mismatch and sense Q drawn per instance, white rate
+noise on); the same thesis case with solve_ivp RK45 at rtol 1e-6 (the thesis' ode45) and with the
+thesis' fixed-step RK4; the error of each against a DOP853 reference (rtol 1e-10) computed in the same
+run; the speed and error ratios; memory per instance; and whether each target of the core issue is met.
+
+Usage: .venv/bin/python scripts/bench_core.py [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import resource
+import time
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from gyro_sim.core.parameters import DriftNoiseParameters
+from gyro_sim.core.population import Population, Uncertainty
+from gyro_sim.core.rate_profiles import ThesisRamp
+from gyro_sim.core.reference import rk4_fixed_step, solve_reference
+from gyro_sim.core.resonators import mass_spring_state_space
+from gyro_sim.core.simulator import GyroSimulator
+
+W = 164536.0
+THESIS_END = 0.2
+UNCERTAIN = [Uncertainty("frequency_mismatch", 1e-4, 1e-4), Uncertainty("sense_quality_factor", 1000.0, 50.0)]
+
+
+def population(count: int, noise: bool = True) -> Population:
+    fixed = {"drift_coefficient": 0.0, "rate_noise_density": 0.001 if noise else 0.0}
+    return Population.draw("mass_spring", count, seed=1, uncertainties=UNCERTAIN, fixed=fixed)
+
+
+def throughput(count: int, decimation: int, min_wall: float, max_sim: float) -> tuple[float, float, float]:
+    """(setup seconds, RTF, bytes of per-instance arrays / N) for count instances."""
+    start = time.perf_counter()
+    sim = GyroSimulator(population(count), output_rate=1000.0, decimation=decimation)
+    setup = time.perf_counter() - start
+    chunk = max(1, min(100, round(2e7 / (count * decimation))))  # keep output arrays small
+    profile = ThesisRamp()
+    sim.advance(chunk, profile)  # JIT and caches
+    simulated = 0.0
+    start = time.perf_counter()
+    while (time.perf_counter() - start < min_wall) and simulated < max_sim:
+        sim.advance(chunk, profile)
+        simulated += chunk / 1000.0
+    wall = time.perf_counter() - start
+    arrays = (sim._step_map, sim.state, sim.oscillator, sim.filter_state, sim.discrete.drive_rotation)
+    per_instance = sum(a.nbytes for a in arrays) / count
+    del sim
+    gc.collect()
+    return setup, simulated / wall, per_instance
+
+
+def amplitude(times: np.ndarray, signal: np.ndarray) -> float:
+    basis = np.stack([np.cos(W * times), np.sin(W * times)], axis=1)
+    coefficients, *_ = np.linalg.lstsq(basis, signal, rcond=None)
+    return float(np.hypot(*coefficients))
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true", help="smaller counts and shorter runs (about 2 minutes)")
+    args = parser.parse_args()
+    counts = [1, 100, 1000, 10000] if args.quick else [1, 100, 1000, 10000, 100000]
+    carrier_counts = [1, 100, 500] if args.quick else [1, 100, 500, 1000]
+    carrier_decimation = GyroSimulator.carrier_decimation(W, 1000.0, 32)
+
+    print("== exact batched scheme, thesis mass-spring, per-instance mismatch and Q, white rate noise on")
+    print(f"{'instances':>10} {'output':>18} {'setup s':>9} {'RTF':>10} {'inst-steps/s':>13} {'B/instance':>11}")
+    results: dict[tuple[str, int], float] = {}
+    for count in counts:
+        setup, rtf, per = throughput(count, 1, 2.0, 20.0)
+        results[("1kHz", count)] = rtf
+        print(f"{count:>10} {'1 kHz':>18} {setup:>9.2f} {rtf:>10.2f} {rtf * count * 1000:>13.3g} {per:>11.0f}")
+    for count in carrier_counts:
+        setup, rtf, per = throughput(count, carrier_decimation, 2.0, 0.2)
+        results[("carrier", count)] = rtf
+        steps = rtf * count * 1000 * carrier_decimation
+        print(f"{count:>10} {'carrier (32/period)':>18} {setup:>9.2f} {rtf:>10.3f} {steps:>13.3g} {per:>11.0f}")
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    print(f"peak resident memory of this process: {rss / 2**20:.0f} MiB")
+
+    print("\n== accuracy on the thesis case (ramp to 2π rad/s, 0.2 s, 0.01 % mismatch): state at 0.2 s")
+    ss = mass_spring_state_space(frequency_mismatch=1e-4)
+    profile = ThesisRamp()
+    period = 2 * np.pi / W
+    window = THESIS_END - 4 * period + np.arange(128) * (4 * period / 128)
+    start = time.perf_counter()
+    reference = solve_reference(ss, profile, np.r_[window, THESIS_END], rtol=1e-10)
+    dop853_wall = time.perf_counter() - start
+    x_ref = reference.state[0, :, -1]
+    sense_ref = amplitude(window, reference.state[0, 1, :-1])
+    scale = np.abs(ss.steady_state_phasor(0.0)[0, 0]) * np.array([1, 1, W, W])
+
+    def state_error(x: np.ndarray) -> float:
+        return float(np.max(np.abs(x - x_ref) / scale))
+
+    exact = {}
+    for label, decimation in (("exact, 1 kHz steps", 1), ("exact, carrier steps", carrier_decimation)):
+        pop = Population.draw(
+            "mass_spring", 1, fixed={**DriftNoiseParameters.none().as_dict(), "frequency_mismatch": 1e-4}
+        )
+        sim = GyroSimulator(pop, output_rate=1000.0, decimation=decimation)
+        sim.advance(1, profile)
+        sim = GyroSimulator(pop, output_rate=1000.0, decimation=decimation)
+        start = time.perf_counter()
+        sim.advance(round(THESIS_END * 1000), profile)
+        wall = time.perf_counter() - start
+        exact[label] = (state_error(sim.state[0]), THESIS_END / wall)
+
+    rhs_matrices = (ss.a0[0], ss.a_rate[0], ss.a_rate_sq[0], ss.a_rate_dot[0], ss.force_input[0])
+
+    def rhs(t: float, x: np.ndarray) -> np.ndarray:
+        a0, a1, a2, a3, b = rhs_matrices
+        r = float(profile.rate(float(t)))
+        rd = float(profile.rate_dot(float(t)))
+        return a0 @ x + r * (a1 @ x) + r * r * (a2 @ x) + rd * (a3 @ x) + b * np.sin(W * t)
+
+    start = time.perf_counter()
+    rk45 = solve_ivp(rhs, (0, THESIS_END), np.zeros(4), method="RK45", rtol=1e-6, t_eval=[THESIS_END])
+    rk45_wall = time.perf_counter() - start
+    rk45_error = state_error(rk45.y[:, -1])
+
+    rk4 = {}
+    for step in (1e-6, 1e-5):
+        start = time.perf_counter()
+        trajectory = rk4_fixed_step(ss, profile, THESIS_END, step, check_resolution=False)
+        wall = time.perf_counter() - start
+        tail = trajectory.time >= THESIS_END - 4 * period - 1e-12
+        sense = amplitude(trajectory.time[tail], trajectory.state[0, 1, tail])
+        rk4[step] = (sense / sense_ref - 1, THESIS_END / wall, np.max(np.abs(trajectory.state[0, 1])))
+
+    print(f"{'method':>24} {'RTF (1 inst.)':>14} {'scaled state error':>19}")
+    print(f"{'DOP853 rtol 1e-10':>24} {THESIS_END / dop853_wall:>14.4f} {'(reference)':>19}")
+    print(f"{'RK45 rtol 1e-6':>24} {THESIS_END / rk45_wall:>14.4f} {rk45_error:>19.3g}")
+    for label, (error, rtf) in exact.items():
+        print(f"{label:>24} {rtf:>14.2f} {error:>19.3g}")
+    for step, (bias, rtf, peak) in rk4.items():
+        print(f"{f'RK4 fixed {step * 1e6:g} us':>24} {rtf:>14.4f} {'sense bias':>8} {bias:+.4%} (peak {peak:.2g} m)")
+
+    per_instance_rate = max(results[("1kHz", c)] * c for c in counts)
+    rk45_rtf = THESIS_END / rk45_wall
+    error_ratio = rk45_error / exact["exact, 1 kHz steps"][0]
+    print("\n== targets (all from this run)")
+    checks = [
+        ("10,000 instances at 1 kHz >= 10x real time", results[("1kHz", 10000)], 10.0),
+        ("100,000 instances at 1 kHz >= real time", results.get(("1kHz", 100000), float("nan")), 1.0),
+        ("500 instances at carrier resolution >= real time", results[("carrier", 500)], 1.0),
+        ("per-instance speed vs RK45 >= 1e5", per_instance_rate / rk45_rtf, 1e5),
+        ("error 100x smaller than RK45", error_ratio, 100.0),
+    ]
+    for label, value, target in checks:
+        verdict = "met" if value >= target else ("not measured" if np.isnan(value) else "NOT met")
+        print(f"  {label:<52} measured {value:>10.3g}  target {target:>7.3g}  {verdict}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
