@@ -34,6 +34,7 @@ import numpy as np
 import scipy.linalg
 from numpy.polynomial import chebyshev
 from numpy.typing import NDArray
+from threadpoolctl import threadpool_limits
 
 from gyro_sim.core.parameters import check_range
 from gyro_sim.core.resonators import GyroStateSpace
@@ -235,6 +236,15 @@ def discretize(
     ValueError
         If the step or range is not positive and finite, or the expansion cannot meet the tolerance.
     """
+    # OpenBLAS's thread pool makes each of these many small exponentials 5-10 times slower (waking
+    # threads dominates a 10 x 10 product): BLAS runs single-threaded here, the kernel is the parallel part.
+    with threadpool_limits(1, user_api="blas"):
+        return _expand(ss, step, rate_range, tolerance, degree, verify)
+
+
+def _expand(
+    ss: GyroStateSpace, step: float, rate_range: float, tolerance: float, degree: int | None, verify: bool
+) -> DiscreteGyro:
     h = check_range("step", step, 0.0, None, min_inclusive=False, unit="s")
     rate_max = check_range("rate_range", rate_range, 0.0, None, min_inclusive=False, unit="rad/s")
     check_range("tolerance", tolerance, 0.0, 1e-3, min_inclusive=False)

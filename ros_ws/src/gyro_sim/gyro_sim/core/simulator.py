@@ -13,6 +13,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from threadpoolctl import threadpool_limits
 
 from gyro_sim.core.demodulation import lowpass_section
 from gyro_sim.core.discretization import MIN_SAMPLES_PER_PERIOD, DiscreteGyro, discretize
@@ -138,9 +139,10 @@ class GyroSimulator:
         )
         self._update_samples = max(1, round(interval * self.output_rate))
         nominal_ss = state_space(population.model, count=1, **(nominal or {}))
-        self.nominal_scale_factor = complex(nominal_ss.sense_scale_factor()[0])
-        self.ratio_scale_factor = self.state_space.ratio_scale_factor()
-        self.ratio_at_rest = self.state_space.sense_drive_ratio(0.0)
+        with threadpool_limits(1, user_api="blas"):  # batched 4 x 4 solves: threads only add wake-ups
+            self.nominal_scale_factor = complex(nominal_ss.sense_scale_factor()[0])
+            self.ratio_scale_factor = self.state_space.ratio_scale_factor()
+            self.ratio_at_rest = self.state_space.sense_drive_ratio(0.0)
         n = population.count
         self.state = np.zeros((n, 4))
         self.oscillator = np.zeros((n, 2))
