@@ -1,0 +1,263 @@
+"""`gyro_sim_node` / `ros2 run gyro_sim node`: the real-time MEMS gyroscope emulator node.
+
+A thin shell around :class:`gyro_sim.emulator.GyroEmulator`: it declares the parameters of
+:mod:`gyro_sim.node_parameters`, creates the publishers and the input subscription, and runs two timers,
+one at the output rate (advance the physics by the elapsed clock time, publish) and one at 1 Hz
+(``/diagnostics``, on the steady clock so that it reports even while ``/clock`` stands still).
+
+Topics, per instance (prefix ``gyro_000/``, ``gyro_001/``, … when ``instances`` > 1):
+
+- ``imu/data_raw`` (sensor_msgs/Imu): raw rate — pick-off amplitude over the nominal scale factor;
+- ``imu/data`` (sensor_msgs/Imu): demodulated, low-passed, calibrated rate, quadrature rejected;
+- ``truth/angular_velocity`` (geometry_msgs/Vector3Stamped): the true input rate;
+- ``true_parameters`` (diagnostic_msgs/DiagnosticStatus, transient local): the instance's parameters.
+
+and ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) for the node. Input: ``angular_velocity_in``.
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+from typing import TYPE_CHECKING, Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import Vector3Stamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import Imu
+
+from gyro_sim.messages import key_values, true_parameters_status
+
+if TYPE_CHECKING:
+    from gyro_sim.emulator import GyroEmulator
+
+__all__ = ["GyroSimNode", "main"]
+
+NODE_NAME = "gyro_sim"
+INPUT_TOPIC = "angular_velocity_in"
+
+
+def _python_value(value: Any) -> Any:
+    """A ROS parameter value as plain Python (arrays as tuples of float)."""
+    if isinstance(value, str | bool | int | float) or value is None:
+        return value
+    return tuple(float(v) for v in value)
+
+
+def _topic(namespace: str, name: str) -> str:
+    return f"{namespace}/{name}" if namespace else name
+
+
+class GyroSimNode(Node):
+    """Emulates N randomised MEMS vibratory gyroscopes and publishes what each would report.
+
+    Parameters
+    ----------
+    **kwargs
+        Passed to :class:`rclpy.node.Node` (e.g. ``context``, ``cli_args``).
+
+    Raises
+    ------
+    ValueError, rclpy.exceptions.ParameterException
+        If a parameter value is invalid (the message names it and what is allowed).
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        # The physics (numba, scipy) is imported here rather than at module level so that main() has
+        # installed its SIGINT/SIGTERM handlers before the second these imports take: a signal during
+        # startup then also ends the process cleanly.
+        from gyro_sim.emulator import GyroEmulator
+        from gyro_sim.node_parameters import NODE_PARAMETERS, EmulatorSettings
+
+        self._parameter_names = tuple(NODE_PARAMETERS)
+        for p in NODE_PARAMETERS.values():
+            default = list(p.default) if isinstance(p.default, tuple) else p.default
+            self.declare_parameter(p.name, default, p.descriptor())
+        settings = EmulatorSettings.from_values(
+            {name: _python_value(self.get_parameter(name).value) for name in self._parameter_names}
+        )
+        self._emulator: GyroEmulator = GyroEmulator(settings)
+
+        stream = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=settings.qos_depth,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.VOLATILE,
+        )
+        latched = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=1,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
+        namespaces = self._emulator.namespaces
+
+        def publisher(msg_type: type, namespace: str, name: str, qos: QoSProfile) -> Any:
+            # rclpy gives every publisher default QoS-event handlers (incompatible QoS/type warnings), and
+            # the default executor walks all of them at every wait: 400 publishers at N = 100 cost more
+            # than the physics. The first instance keeps them, so a mismatched subscriber is still reported.
+            events = None if namespace == namespaces[0] else PublisherEventCallbacks(use_default_callbacks=False)
+            return self.create_publisher(msg_type, _topic(namespace, name), qos, event_callbacks=events)
+
+        self._publish_raw = [publisher(Imu, ns, "imu/data_raw", stream).publish for ns in namespaces]
+        self._publish_demodulated = [publisher(Imu, ns, "imu/data", stream).publish for ns in namespaces]
+        self._publish_truth = [
+            publisher(Vector3Stamped, ns, "truth/angular_velocity", stream).publish for ns in namespaces
+        ]
+        self._true_parameter_publishers = [
+            publisher(DiagnosticStatus, ns, "true_parameters", latched) for ns in namespaces
+        ]
+        self._diagnostics_publisher = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+
+        # Best effort matches both reliable and best-effort publishers of the input.
+        input_qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=settings.qos_depth, reliability=ReliabilityPolicy.BEST_EFFORT
+        )
+        self._axis = settings.input_axis
+        if settings.input_source == "vector3_stamped":
+            self.create_subscription(Vector3Stamped, INPUT_TOPIC, self._on_vector3_stamped, input_qos)
+        elif settings.input_source == "imu":
+            self.create_subscription(Imu, INPUT_TOPIC, self._on_imu, input_qos)
+
+        self._tick_timer = self.create_timer(1.0 / settings.output_rate, self._on_tick)
+        self._last_diagnostics_ns: int | None = None
+        self._diagnostics_timer = self.create_timer(
+            1.0, self._on_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        self._publish_true_parameters()
+        self.get_logger().info(
+            f"emulating {self._emulator.count} {settings.model} gyroscope(s) at {settings.output_rate:g} Hz, "
+            f"input: {settings.input_source}"
+        )
+
+    # ------------------------------------------------------------------------------------------ callbacks
+
+    def _on_tick(self) -> None:
+        start = time.perf_counter()
+        start_cpu = time.thread_time()
+        skipped = self._emulator.clock.skipped_samples
+        samples = self._emulator.tick(self.get_clock().now().nanoseconds)
+        for sample in samples:
+            for publish, data in zip(self._publish_raw, sample.raw, strict=True):
+                publish(data)
+            for publish, data in zip(self._publish_demodulated, sample.demodulated, strict=True):
+                publish(data)
+            for publish in self._publish_truth:
+                publish(sample.truth)
+        if samples:
+            self._emulator.stats.record_tick(len(samples), time.perf_counter() - start, time.thread_time() - start_cpu)
+        if self._emulator.clock.skipped_samples != skipped:
+            self.get_logger().warning(
+                f"skipped {self._emulator.clock.skipped_samples - skipped} samples: the backlog exceeded "
+                "max_catch_up (clock jump or a stalled process)",
+                throttle_duration_sec=5.0,
+            )
+
+    def _on_vector3_stamped(self, msg: Vector3Stamped) -> None:
+        stamp = msg.header.stamp
+        self._emulator.push_input(stamp.sec * 1_000_000_000 + stamp.nanosec, getattr(msg.vector, self._axis))
+
+    def _on_imu(self, msg: Imu) -> None:
+        stamp = msg.header.stamp
+        self._emulator.push_input(stamp.sec * 1_000_000_000 + stamp.nanosec, getattr(msg.angular_velocity, self._axis))
+
+    def _on_diagnostics(self) -> None:
+        now = self.get_clock().now()
+        window = (now.nanoseconds - self._last_diagnostics_ns) * 1e-9 if self._last_diagnostics_ns is not None else 0.0
+        self._last_diagnostics_ns = now.nanoseconds
+        ok, summary, values = self._emulator.health(now.nanoseconds, window)
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.OK if ok else DiagnosticStatus.WARN,
+            name=f"{self.get_fully_qualified_name()}: MEMS gyroscope emulator",
+            message=summary,
+            hardware_id=f"gyro_sim/{self._emulator.settings.model}/seed_{self._emulator.settings.seed}",
+            values=key_values(values),
+        )
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = now.to_msg()
+        self._diagnostics_publisher.publish(array)
+
+    def _changes(self, parameters: list[Parameter]) -> dict[str, Any]:
+        return {p.name: _python_value(p.value) for p in parameters if p.name in self._parameter_names}
+
+    def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        changes = self._changes(parameters)
+        if changes:
+            try:
+                self._emulator.settings.updated(changes)
+            except ValueError as error:
+                return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, parameters: list[Parameter]) -> None:
+        changes = self._changes(parameters)
+        if changes and self._emulator.apply(self._emulator.settings.updated(changes)):
+            self._publish_true_parameters()
+        if changes:
+            self.get_logger().info(f"parameters changed: {changes}")
+
+    def _publish_true_parameters(self) -> None:
+        emulator = self._emulator
+        settings = emulator.settings
+        for index, (namespace, publisher) in enumerate(
+            zip(emulator.namespaces, self._true_parameter_publishers, strict=True)
+        ):
+            instance = int(emulator.population.instances[index])
+            name = namespace or f"gyro_{instance:03d}"
+            publisher.publish(
+                true_parameters_status(
+                    name, settings.model, settings.seed, instance, emulator.instance_parameters(index)
+                )
+            )
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the emulator node until SIGINT or SIGTERM; 0 on a clean stop, 2 on invalid parameters.
+
+    Both signals raise KeyboardInterrupt in the main thread (rclpy's own handlers are not installed: its
+    SIGTERM handler invalidates the context under a running publish), so the node is destroyed and rclpy
+    shut down in order, without a traceback.
+    """
+    handlers = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
+    node = None
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            node = GyroSimNode()
+        except (ValueError, ParameterException) as error:
+            rclpy.logging.get_logger(NODE_NAME).error(f"invalid parameters: {error}")
+            return 2
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        for sig in handlers:
+            signal.signal(sig, signal.SIG_IGN)  # a second signal must not interrupt the cleanup
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

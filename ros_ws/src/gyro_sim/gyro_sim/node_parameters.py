@@ -1,0 +1,582 @@
+"""The emulator node's ROS parameters: one table, built from the physics core's parameter specs.
+
+Every parameter the node declares is a :class:`NodeParameter` in :data:`NODE_PARAMETERS`: its name, type
+(from its default), unit, allowed range or choices, meaning, and whether it may change while the node
+runs. The physical parameters come straight from :data:`~gyro_sim.core.parameters.MASS_SPRING_SPECS`,
+:data:`~gyro_sim.core.parameters.RING_SPECS` and :data:`~gyro_sim.core.parameters.DRIFT_NOISE_SPECS`
+(names, units, defaults, ranges), so the node, the core and the README table cannot disagree.
+
+Naming
+------
+``model``
+    ``mass_spring`` or ``ring``.
+``mass_spring.<name>``, ``ring.<name>``
+    The design (nominal) values of the resonator parameters; both models are declared, the active one is
+    used. The two models share the name ``drive_force_amplitude`` with different defaults, hence the prefix.
+``rate_noise_density``, ``drift_coefficient``, ``drift_exponent``, ``rate_bias``
+    Nominal drift/noise coefficients (thesis eq. 2.10), changeable at run time.
+``spread.<name>``
+    Manufacturing spread of any resonator or drift/noise parameter across instances: the standard
+    deviation of a normal distribution truncated to the parameter's range (or the half-width of a uniform
+    one, ``spread_distribution``). Zero puts every instance at the design value.
+``profile.kind``, ``profile.<field>``
+    The built-in input-rate profile (the fields of :mod:`gyro_sim.core.rate_profiles`).
+
+This module imports no DDS: :class:`EmulatorSettings` validates a complete set of values, which is what
+both the startup and the set-parameters callback do.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+
+from gyro_sim.core.parameters import (
+    DRIFT_NOISE_SPECS,
+    MASS_SPRING_SPECS,
+    RING_SPECS,
+    MassSpringParameters,
+    ParameterSpec,
+    RingParameters,
+    check_range,
+)
+from gyro_sim.core.population import Population, Uncertainty
+from gyro_sim.core.rate_profiles import PROFILE_TYPES, RateProfile, profile_from_mapping
+from gyro_sim.core.simulator import DEFAULT_RATE_RANGE
+
+__all__ = [
+    "INPUT_SOURCES",
+    "MODELS",
+    "NODE_PARAMETERS",
+    "EmulatorSettings",
+    "NodeParameter",
+    "instance_namespaces",
+    "markdown_table",
+    "parameter_values",
+]
+
+ParameterValue = bool | int | float | str | tuple[float, ...]
+
+MODELS: Mapping[str, Mapping[str, ParameterSpec]] = {"mass_spring": MASS_SPRING_SPECS, "ring": RING_SPECS}
+MODEL_PARAMETER_CLASSES = {"mass_spring": MassSpringParameters, "ring": RingParameters}
+INPUT_SOURCES = ("profile", "vector3_stamped", "imu")
+AXES = ("x", "y", "z")
+INT32_MAX = 2**31 - 1
+
+# The thesis' σ1 = 0.0245 rad/s with a_d = 1 1/s describes a 0.5 s simulation: σ1·(exp(a_d·t) − 1) is
+# 540 rad/s after 10 s. A node runs for hours, so its default is no drift; the parameter stays settable.
+NODE_DRIFT_COEFFICIENT_DEFAULT = 0.0
+
+_PROFILE_FIELDS: Mapping[str, tuple[str, str]] = {
+    "steady_rate": ("rad/s", "thesis_ramp: final rate Ω_s of the smooth ramp of thesis eq. 2.9 (thesis: 2π)"),
+    "ramp_time": ("s", "thesis_ramp: ramp duration T (thesis: 0.005)"),
+    "value": ("rad/s", "constant: the input rate"),
+    "final_rate": ("rad/s", "step: rate from step_time on"),
+    "step_time": ("s", "step: time of the step, after the profile starts"),
+    "initial_rate": ("rad/s", "step: rate before step_time"),
+    "amplitude": ("rad/s", "sinusoid: amplitude"),
+    "frequency": ("Hz", "sinusoid: frequency"),
+    "offset": ("rad/s", "sinusoid: mean rate"),
+    "phase": ("rad", "sinusoid: phase at the profile start"),
+    "times": ("s", "sampled: sample times after the profile start, strictly increasing"),
+    "rates": ("rad/s", "sampled: rates at those times, interpolated linearly, held outside them"),
+}
+
+
+@dataclass(frozen=True)
+class NodeParameter:
+    """One declared ROS parameter of the emulator node.
+
+    Attributes
+    ----------
+    name : str
+        Parameter name (dots separate the YAML nesting levels).
+    default : bool, int, float, str or tuple of float
+        Default value; its Python type fixes the ROS parameter type.
+    description : str
+        Meaning, shown by ``ros2 param describe``.
+    unit : str
+        SI unit ("" for dimensionless or non-numeric).
+    read_only : bool
+        True if a change at run time makes no sense (the population, the discretisation and the topics
+        are built from it at startup).
+    minimum, maximum : float, optional
+        Allowed numeric range, with ``min_inclusive``/``max_inclusive`` for open bounds.
+    choices : tuple of str
+        Allowed values of a string parameter (empty: any non-empty string).
+    """
+
+    name: str
+    default: ParameterValue
+    description: str
+    unit: str = ""
+    read_only: bool = True
+    minimum: float | None = None
+    maximum: float | None = None
+    min_inclusive: bool = True
+    max_inclusive: bool = True
+    choices: tuple[str, ...] = ()
+
+    @property
+    def range_text(self) -> str:
+        """The allowed values as text: an interval, a list of choices, or ""."""
+        if self.choices:
+            return "one of: " + ", ".join(self.choices)
+        if self.minimum is None and self.maximum is None:
+            return ""
+        low = "-inf" if self.minimum is None else f"{self.minimum:g}"
+        high = "inf" if self.maximum is None else f"{self.maximum:g}"
+        left = "[" if (self.min_inclusive and self.minimum is not None) else "("
+        right = "]" if (self.max_inclusive and self.maximum is not None) else ")"
+        return f"{left}{low}, {high}{right}"
+
+    def descriptor(self) -> ParameterDescriptor:
+        """The ROS parameter descriptor: description, constraints, read-only flag and numeric range.
+
+        A ``FloatingPointRange``/``IntegerRange`` is given only where both bounds are finite (ROS ranges
+        are closed and finite); open or one-sided bounds are enforced by :meth:`validate` in the node's
+        set-parameters callback and stated in ``additional_constraints``.
+        """
+        unit = f" [{self.unit}]" if self.unit else ""
+        descriptor = ParameterDescriptor(
+            name=self.name,
+            description=f"{self.description}{unit}",
+            additional_constraints=self.range_text,
+            read_only=self.read_only,
+        )
+        bounded = self.minimum is not None and self.maximum is not None
+        if bounded and not isinstance(self.default, bool):
+            if isinstance(self.default, int):
+                descriptor.integer_range = [
+                    IntegerRange(from_value=int(self.minimum), to_value=int(self.maximum), step=1)
+                ]
+            elif isinstance(self.default, float):
+                descriptor.floating_point_range = [
+                    FloatingPointRange(from_value=float(self.minimum), to_value=float(self.maximum), step=0.0)
+                ]
+        return descriptor
+
+    def _check_number(self, value: Any) -> float:
+        return check_range(
+            self.name,
+            value,
+            self.minimum,
+            self.maximum,
+            min_inclusive=self.min_inclusive,
+            max_inclusive=self.max_inclusive,
+            unit=self.unit,
+        )
+
+    def validate(self, value: Any) -> ParameterValue:
+        """Return ``value`` in this parameter's type if it is allowed, else raise ``ValueError``."""
+        default = self.default
+        if isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise ValueError(f"{self.name}={value!r} must be true or false")
+            return value
+        if isinstance(default, int):
+            if isinstance(value, bool) or not isinstance(value, int | np.integer):
+                raise ValueError(f"{self.name}={value!r} must be an integer")
+            self._check_number(value)
+            return int(value)
+        if isinstance(default, float):
+            return self._check_number(value)
+        if isinstance(default, str):
+            if not isinstance(value, str):
+                raise ValueError(f"{self.name}={value!r} must be a string")
+            if self.choices and value not in self.choices:
+                raise ValueError(f"{self.name}={value!r} is not allowed; {self.range_text}")
+            if not self.choices and (not value or value != value.strip()):
+                raise ValueError(f"{self.name}={value!r} must be a non-empty string without surrounding spaces")
+            return value
+        values = tuple(float(v) for v in value)
+        if not all(math.isfinite(v) for v in values):
+            raise ValueError(f"{self.name}={list(values)!r} contains NaN or infinite values")
+        return values
+
+
+def _from_spec(name: str, spec: ParameterSpec, *, read_only: bool, default: float | None = None) -> NodeParameter:
+    return NodeParameter(
+        name=name,
+        default=float(spec.default if default is None else default),
+        description=spec.description,
+        unit=spec.unit,
+        read_only=read_only,
+        minimum=spec.minimum,
+        maximum=spec.maximum,
+        min_inclusive=spec.min_inclusive,
+        max_inclusive=spec.max_inclusive,
+    )
+
+
+def _uncertain_names() -> list[str]:
+    """Every parameter a population can spread, in a fixed order (mass-spring, ring, drift/noise)."""
+    names: list[str] = []
+    for specs in (*MODELS.values(), DRIFT_NOISE_SPECS):
+        names.extend(n for n in specs if n not in names)
+    return names
+
+
+def _spread_parameter(name: str) -> NodeParameter:
+    spec = {**RING_SPECS, **MASS_SPRING_SPECS, **DRIFT_NOISE_SPECS}[name]
+    return NodeParameter(
+        name=f"spread.{name}",
+        default=0.0,
+        description=(
+            f"manufacturing spread of {name} across instances (standard deviation or half-width, see "
+            "spread_distribution); 0: every instance at the design value"
+        ),
+        unit=spec.unit,
+        minimum=0.0,
+    )
+
+
+def _profile_parameters() -> list[NodeParameter]:
+    parameters = [
+        NodeParameter(
+            "profile.kind",
+            "thesis_ramp",
+            "built-in input rate used when input_source is 'profile'; its time starts at the node's first "
+            "sample and restarts whenever a profile parameter changes",
+            read_only=False,
+            choices=tuple(PROFILE_TYPES),
+        )
+    ]
+    seen: set[str] = set()
+    for kind, cls in PROFILE_TYPES.items():
+        for f in dataclasses.fields(cls):
+            if f.name in seen:
+                continue
+            seen.add(f.name)
+            default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
+            unit, text = _PROFILE_FIELDS.get(f.name, ("", f"{kind}: field {f.name}"))
+            value: ParameterValue = (
+                tuple(float(v) for v in np.asarray(default).ravel()) if np.ndim(default) else float(default)
+            )
+            parameters.append(NodeParameter(f"profile.{f.name}", value, text, unit, read_only=False))
+    return parameters
+
+
+def _build_table() -> tuple[NodeParameter, ...]:
+    table: list[NodeParameter] = [
+        NodeParameter(
+            "model", "mass_spring", "resonator model: Davis mass-spring (thesis) or n=2 ring", choices=tuple(MODELS)
+        ),
+    ]
+    for model, specs in MODELS.items():
+        table.extend(_from_spec(f"{model}.{name}", spec, read_only=True) for name, spec in specs.items())
+    for name, spec in DRIFT_NOISE_SPECS.items():
+        default = NODE_DRIFT_COEFFICIENT_DEFAULT if name == "drift_coefficient" else None
+        table.append(_from_spec(name, spec, read_only=False, default=default))
+    table.extend(_spread_parameter(name) for name in _uncertain_names())
+    table += [
+        NodeParameter(
+            "spread_distribution",
+            "normal",
+            "distribution of every spread parameter: normal (spread = standard deviation, truncated to the "
+            "parameter's range) or uniform (spread = half-width)",
+            choices=("normal", "uniform"),
+        ),
+        NodeParameter("instances", 1, "number N of randomised gyroscope instances in this node", "", True, 1, 1000),
+        NodeParameter(
+            "first_instance",
+            0,
+            "global index of the first instance: instance i of a seed is the same device in every batch",
+            "",
+            True,
+            0,
+            INT32_MAX,
+        ),
+        NodeParameter(
+            "seed", 0, "root seed of the manufacturing draws and of the noise streams", "", True, 0, INT32_MAX
+        ),
+        NodeParameter("output_rate", 200.0, "rate of the published samples", "Hz", True, 0.0, 10000.0, False),
+        NodeParameter(
+            "decimation",
+            5,
+            "carrier resolution used internally: exact integration steps per output sample, step = "
+            "1/(output_rate·decimation). The step maps are exact at any step, so the drive carrier (26 kHz "
+            "mass-spring, 11.7 kHz ring) need not be resolved; this sets how finely the input rate is held "
+            "and at which rate the demodulator low-pass runs",
+            "",
+            True,
+            1,
+            10000,
+        ),
+        NodeParameter(
+            "demodulator_bandwidth",
+            50.0,
+            "bandwidth of the second-order Butterworth low-pass of the I/Q demodulator (imu/data); must be "
+            "below output_rate/2",
+            "Hz",
+            True,
+            0.0,
+            None,
+            False,
+        ),
+        NodeParameter(
+            "rate_range",
+            float(DEFAULT_RATE_RANGE),
+            "full-scale range Ω_max (±2000 °/s): felt rates beyond it are clipped and counted as saturation",
+            "rad/s",
+            True,
+            0.0,
+            None,
+            False,
+        ),
+        NodeParameter(
+            "input_source",
+            "profile",
+            "where the true input rate comes from: the built-in profile, or the topic angular_velocity_in as "
+            "geometry_msgs/Vector3Stamped or sensor_msgs/Imu (e.g. a simulator's perfect IMU)",
+            choices=INPUT_SOURCES,
+        ),
+        NodeParameter(
+            "input_axis",
+            "z",
+            "component of the subscribed angular velocity that is the rate about the gyroscope's sensing "
+            "axis (quote it in -p: 'y' alone is read as a YAML boolean)",
+            choices=AXES,
+        ),
+        *_profile_parameters(),
+        NodeParameter(
+            "frame_id",
+            "imu_link",
+            "header.frame_id of the published messages; the sensing axis is this frame's z axis",
+            read_only=False,
+        ),
+        NodeParameter(
+            "max_catch_up",
+            0.5,
+            "largest backlog the node catches up on after a late tick or a clock jump; beyond it the oldest "
+            "samples are skipped (counted in /diagnostics), so simulated time never lags the clock",
+            "s",
+            True,
+            0.0,
+            60.0,
+            False,
+        ),
+        NodeParameter(
+            "max_samples_per_tick",
+            4,
+            "most samples one timer tick simulates and publishes while catching up a backlog: bursts stay "
+            "short, other callbacks run in between, the publishers' history is not overrun",
+            "",
+            True,
+            1,
+            1000,
+        ),
+        NodeParameter(
+            "physics_threads",
+            1,
+            "threads of the numba stepping kernel (at most the number of cores); 1 leaves the other cores to "
+            "DDS and the subscribers, and one thread steps N = 100 instances at 200 Hz in a fraction of a "
+            "millisecond per tick",
+            "",
+            True,
+            1,
+            1024,
+        ),
+        NodeParameter(
+            "qos_depth",
+            100,
+            "history depth of the reliable publishers and of the input subscription",
+            "",
+            True,
+            1,
+            10000,
+        ),
+    ]
+    names = [p.name for p in table]
+    assert len(set(names)) == len(names), "duplicate parameter names"
+    return tuple(table)
+
+
+NODE_PARAMETERS: Mapping[str, NodeParameter] = {p.name: p for p in _build_table()}
+UNCERTAIN_NAMES: tuple[str, ...] = tuple(_uncertain_names())
+
+
+def parameter_values(overrides: Mapping[str, Any] | None = None) -> dict[str, ParameterValue]:
+    """All parameter defaults, updated with ``overrides`` (unknown names are an error)."""
+    values: dict[str, ParameterValue] = {name: p.default for name, p in NODE_PARAMETERS.items()}
+    unknown = sorted(set(overrides or {}) - set(values))
+    if unknown:
+        raise ValueError(f"unknown parameter(s) {unknown}")
+    values.update(overrides or {})
+    return values
+
+
+@dataclass(frozen=True)
+class EmulatorSettings:
+    """A validated, complete configuration of the emulator, built from parameter values.
+
+    Attributes
+    ----------
+    model : str
+        ``mass_spring`` or ``ring``.
+    design : dict of float
+        Design (nominal) values of the active model's resonator parameters (SI units).
+    drift_noise : dict of float
+        Nominal drift/noise coefficients.
+    spreads : dict of float
+        Spread of every parameter of the active model and of the drift/noise model.
+    profile : RateProfile
+        The built-in input-rate profile (used when ``input_source`` is ``profile``).
+    values : dict
+        The parameter values these settings were built from.
+    """
+
+    model: str
+    design: dict[str, float]
+    drift_noise: dict[str, float]
+    spreads: dict[str, float]
+    spread_distribution: str
+    instances: int
+    first_instance: int
+    seed: int
+    output_rate: float
+    decimation: int
+    demodulator_bandwidth: float
+    rate_range: float
+    input_source: str
+    input_axis: str
+    profile_kind: str
+    profile: RateProfile
+    frame_id: str
+    max_catch_up: float
+    max_samples_per_tick: int
+    physics_threads: int
+    qos_depth: int
+    values: dict[str, ParameterValue] = field(repr=False)
+
+    @classmethod
+    def from_values(cls, values: Mapping[str, Any]) -> EmulatorSettings:
+        """Validate a complete set of parameter values.
+
+        Raises
+        ------
+        ValueError
+            Naming the first offending parameter, its value and what is allowed.
+        """
+        missing = sorted(set(NODE_PARAMETERS) - set(values))
+        if missing:
+            raise ValueError(f"missing parameter value(s) {missing}")
+        checked = {name: NODE_PARAMETERS[name].validate(values[name]) for name in NODE_PARAMETERS}
+        model = str(checked["model"])
+        specs = MODELS[model]
+        design = {name: float(checked[f"{model}.{name}"]) for name in specs}
+        MODEL_PARAMETER_CLASSES[model](**design)  # the core's own validation of the design point
+        drift_noise = {name: float(checked[name]) for name in DRIFT_NOISE_SPECS}
+        active = set(specs) | set(DRIFT_NOISE_SPECS)
+        spreads: dict[str, float] = {}
+        for name in UNCERTAIN_NAMES:
+            spread = float(checked[f"spread.{name}"])
+            if name in active:
+                spreads[name] = spread
+            elif spread != 0.0:
+                raise ValueError(f"spread.{name}={spread!r} is set, but model {model!r} has no parameter {name!r}")
+        kind = str(checked["profile.kind"])
+        profile_fields = {f.name: checked[f"profile.{f.name}"] for f in dataclasses.fields(PROFILE_TYPES[kind])}
+        profile = profile_from_mapping(
+            kind, {k: (np.asarray(v) if isinstance(v, tuple) else v) for k, v in profile_fields.items()}
+        )
+        output_rate = float(checked["output_rate"])
+        bandwidth = float(checked["demodulator_bandwidth"])
+        if bandwidth >= 0.5 * output_rate:
+            raise ValueError(
+                f"demodulator_bandwidth={bandwidth!r} Hz must be below half the output_rate ({0.5 * output_rate:g} Hz)"
+            )
+        return cls(
+            model=model,
+            design=design,
+            drift_noise=drift_noise,
+            spreads=spreads,
+            spread_distribution=str(checked["spread_distribution"]),
+            instances=int(checked["instances"]),
+            first_instance=int(checked["first_instance"]),
+            seed=int(checked["seed"]),
+            output_rate=output_rate,
+            decimation=int(checked["decimation"]),
+            demodulator_bandwidth=bandwidth,
+            rate_range=float(checked["rate_range"]),
+            input_source=str(checked["input_source"]),
+            input_axis=str(checked["input_axis"]),
+            profile_kind=kind,
+            profile=profile,
+            frame_id=str(checked["frame_id"]),
+            max_catch_up=float(checked["max_catch_up"]),
+            max_samples_per_tick=int(checked["max_samples_per_tick"]),
+            physics_threads=int(checked["physics_threads"]),
+            qos_depth=int(checked["qos_depth"]),
+            values=checked,
+        )
+
+    def updated(self, changes: Mapping[str, Any]) -> EmulatorSettings:
+        """These settings with some parameter values changed, validated as a whole."""
+        unknown = sorted(set(changes) - set(NODE_PARAMETERS))
+        if unknown:
+            raise ValueError(f"unknown parameter(s) {unknown}")
+        return EmulatorSettings.from_values({**self.values, **changes})
+
+    def uncertainties(self) -> list[Uncertainty]:
+        """One :class:`Uncertainty` per parameter of the active model and of the drift/noise model.
+
+        Always all of them, in the specs' order, so that a parameter's draw for instance i depends only on
+        the seed, i and that parameter's own nominal and spread (its column of unit samples never moves).
+        """
+        nominal = {**self.design, **self.drift_noise}
+        return [
+            Uncertainty(name, nominal[name], self.spreads[name], self.spread_distribution)  # type: ignore[arg-type]
+            for name in (*MODELS[self.model], *DRIFT_NOISE_SPECS)
+        ]
+
+    def draw_population(self) -> Population:
+        """The instances' true parameters: seeded, reproducible, independent of the batch size."""
+        return Population.draw(
+            self.model, self.instances, self.seed, self.uncertainties(), first_instance=self.first_instance
+        )
+
+
+def instance_namespaces(first_instance: int, count: int) -> list[str]:
+    """Topic prefixes of the instances: ``""`` for a single instance, else ``gyro_000``, ``gyro_001``, …
+
+    The number is the instance's global index (``first_instance`` + position), zero-padded to at least
+    three digits.
+    """
+    if count == 1:
+        return [""]
+    last = first_instance + count - 1
+    width = max(3, len(str(last)))
+    return [f"gyro_{index:0{width}d}" for index in range(first_instance, first_instance + count)]
+
+
+def _format_default(value: ParameterValue) -> str:
+    if isinstance(value, tuple):
+        return "[" + ", ".join(f"{v:g}" for v in value) + "]"
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)
+
+
+def markdown_table(parameters: Iterable[NodeParameter] | None = None) -> str:
+    """The parameters as a Markdown table (name, default, unit, allowed, runtime, meaning), for the README."""
+    rows = [
+        "| parameter | default | unit | allowed | runtime | meaning |",
+        "|---|---|---|---|---|---|",
+    ]
+    for p in parameters if parameters is not None else NODE_PARAMETERS.values():
+        allowed = p.range_text.replace("|", "\\|")
+        text = p.description.replace("|", "\\|")
+        runtime = "yes" if not p.read_only else "no"
+        rows.append(f"| `{p.name}` | {_format_default(p.default)} | {p.unit} | {allowed} | {runtime} | {text} |")
+    return "\n".join(rows)
+
+
+if __name__ == "__main__":  # pragma: no cover - documentation helper
+    print(markdown_table())
