@@ -4,6 +4,7 @@ Usage::
 
     gyro_record -o runs/mc01 --topics /gyro/imu /gyro/truth
     gyro_record -o runs/mc02 --regex '/gyro_[0-9]+/.*' --duration 60 --metadata seed=42
+    gyro_record -o runs/mc03 --all --parameters-metadata '.*/true_parameters'   # + true parameters records
     gyro_record -o runs/all --all
 
 Topics are subscribed serialized (``raw=True``: no decode/encode on the way to disk) as they appear
@@ -42,6 +43,7 @@ from gyro_uq.bag.writer import DEFAULT_FLUSH_INTERVAL_S, BagWriter
 __all__ = ["BagRecorder", "RecordOptions", "main", "topic_selected"]
 
 USER_METADATA_RECORD = "gyro_record"
+_STATUS_TYPE = "diagnostic_msgs/msg/DiagnosticStatus"
 """Name of the MCAP metadata record holding the ``--metadata`` pairs."""
 
 
@@ -59,6 +61,13 @@ class RecordOptions:
         Record every topic (except hidden ones unless ``include_hidden``).
     include_hidden : bool
         Also record hidden topics (a name component starting with ``_``).
+    exclude : tuple of str
+        Regular expressions; a topic that one matches fully is never recorded (rosbag2's
+        ``--exclude-regex``), whatever else selects it.
+    parameters_metadata : tuple of str
+        Regular expressions of recorded ``diagnostic_msgs/msg/DiagnosticStatus`` topics (the emulator's
+        ``<ns>/true_parameters``) whose key/values also become MCAP metadata records
+        (:mod:`gyro_uq.metadata_records`).
     discovery_period_s : float
         How often the graph is polled for new topics.
     qos_depth : int
@@ -69,18 +78,27 @@ class RecordOptions:
     patterns: tuple[str, ...] = ()
     record_all: bool = False
     include_hidden: bool = False
+    exclude: tuple[str, ...] = ()
+    parameters_metadata: tuple[str, ...] = ()
     discovery_period_s: float = 0.2
     qos_depth: int = 1000
     compiled: tuple[re.Pattern[str], ...] = field(init=False, repr=False, compare=False)
+    compiled_exclude: tuple[re.Pattern[str], ...] = field(init=False, repr=False, compare=False)
+    compiled_parameters: tuple[re.Pattern[str], ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        compiled = []
-        for pattern in self.patterns:
-            try:
-                compiled.append(re.compile(pattern))
-            except re.error as exc:
-                raise BagError(f"invalid topic regex {pattern!r}: {exc}") from None
-        object.__setattr__(self, "compiled", tuple(compiled))
+        for source, target in (
+            (self.patterns, "compiled"),
+            (self.exclude, "compiled_exclude"),
+            (self.parameters_metadata, "compiled_parameters"),
+        ):
+            compiled = []
+            for pattern in source:
+                try:
+                    compiled.append(re.compile(pattern))
+                except re.error as exc:
+                    raise BagError(f"invalid topic regex {pattern!r}: {exc}") from None
+            object.__setattr__(self, target, tuple(compiled))
         object.__setattr__(self, "topics", tuple(_qualify(t) for t in self.topics))
         if not (self.topics or self.patterns or self.record_all):
             raise BagError("nothing to record: give topics, regex patterns or record_all")
@@ -96,6 +114,8 @@ def _hidden(topic: str) -> bool:
 
 def topic_selected(topic: str, options: RecordOptions) -> bool:
     """Whether ``topic`` is to be recorded under ``options``."""
+    if any(p.fullmatch(topic) for p in options.compiled_exclude):
+        return False
     if topic in options.topics:
         return True
     if _hidden(topic) and not options.include_hidden:
@@ -116,6 +136,11 @@ class BagRecorder(Node):
         Topic selection and QoS.
     node_name : str, optional
         ROS node name.
+    message_info : bool, optional
+        Take the publisher's source timestamp from the message info as the publish time (default).
+        ``rclpy.experimental.EventsExecutor`` cannot deliver message info in this rclpy (the callback
+        fails with "null argument to internal routine"): with False the publish time is the log time and
+        the recorder runs under any executor.
     **node_kwargs
         Passed to :class:`rclpy.node.Node` (e.g. ``context``).
     """
@@ -126,9 +151,11 @@ class BagRecorder(Node):
         options: RecordOptions,
         *,
         node_name: str = "gyro_record",
+        message_info: bool = True,
         **node_kwargs: Any,
     ) -> None:
         super().__init__(node_name, **node_kwargs)
+        self._message_info = message_info
         self._writer = writer
         self._options = options
         self._recorded: dict[str, Any] = {}
@@ -187,9 +214,10 @@ class BagRecorder(Node):
             self._skip(topic, str(exc))
             return False
         qos = request_qos(offered, depth=self._options.qos_depth)
-        self._recorded[topic] = self.create_subscription(
-            cls, topic, self._make_callback(topic), qos, raw=True
-        )
+        callback = self._make_callback(topic)
+        if type_name == _STATUS_TYPE and any(p.fullmatch(topic) for p in self._options.compiled_parameters):
+            callback = self._with_parameter_records(topic, callback)
+        self._recorded[topic] = self.create_subscription(cls, topic, callback, qos, raw=True)
         self.get_logger().info(
             f"recording {topic} [{type_name}] ({qos.reliability.name.lower()}, "
             f"{qos.durability.name.lower()})"
@@ -204,7 +232,39 @@ class BagRecorder(Node):
             source = info.get("source_timestamp") or None
             writer.write(topic, data, clock.now().nanoseconds, source)
 
-        return on_message
+        def on_message_only(data: bytes) -> None:
+            writer.write(topic, data, clock.now().nanoseconds)
+
+        return on_message if self._message_info else on_message_only
+
+    def _with_parameter_records(self, topic: str, record: Any) -> Any:
+        """Also store a true-parameters status as metadata records (see :mod:`gyro_uq.metadata_records`)."""
+        from diagnostic_msgs.msg import DiagnosticStatus
+        from rclpy.serialization import deserialize_message
+
+        from gyro_uq.metadata_records import namespace_of, parameter_records
+
+        writer = self._writer
+
+        def store(data: bytes) -> None:
+            status = deserialize_message(data, DiagnosticStatus)
+            values = {kv.key: kv.value for kv in status.values}
+            for name, content in parameter_records(namespace_of(topic, status.name), values).items():
+                writer.add_metadata(name, content)
+
+        if self._message_info:
+
+            def on_message(data: bytes, info: Mapping[str, Any]) -> None:
+                record(data, info)
+                store(data)
+
+            return on_message
+
+        def on_message_only(data: bytes) -> None:
+            record(data)
+            store(data)
+
+        return on_message_only
 
 
 def _parse_metadata(pairs: Iterable[str]) -> dict[str, str]:
@@ -230,6 +290,16 @@ def _parser() -> argparse.ArgumentParser:
         "--regex", nargs="+", default=[], metavar="PATTERN", help="record topics whose whole name matches"
     )
     parser.add_argument("-a", "--all", action="store_true", help="record every (non-hidden) topic")
+    parser.add_argument(
+        "-x", "--exclude-regex", nargs="+", default=[], metavar="PATTERN", help="never record topics matching these"
+    )
+    parser.add_argument(
+        "--parameters-metadata",
+        nargs="+",
+        default=[],
+        metavar="PATTERN",
+        help="DiagnosticStatus topics (e.g. '.*/true_parameters') also stored as MCAP metadata records",
+    )
     parser.add_argument("--include-hidden", action="store_true", help="with --all/--regex, hidden topics too")
     parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     parser.add_argument(
@@ -270,6 +340,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             patterns=tuple(args.regex),
             record_all=args.all,
             include_hidden=args.include_hidden,
+            exclude=tuple(args.exclude_regex),
+            parameters_metadata=tuple(args.parameters_metadata),
             discovery_period_s=args.discovery_period,
         )
         metadata = _parse_metadata(args.metadata)

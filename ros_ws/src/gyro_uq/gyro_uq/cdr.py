@@ -1,0 +1,139 @@
+"""Fast extraction of the stamp and the z component from serialized Imu and Vector3Stamped messages.
+
+A UQ node with 100 instances at 200 Hz receives tens of thousands of messages a second. Deserializing each
+into an rclpy message object costs more than the statistics; the two fields the statistics need sit at
+fixed positions of the CDR bytes, so they are read straight from raw subscriptions, vectorised over a
+batch of messages with numpy.
+
+Layout (XCDR1 little endian, what rclpy writes on x86/ARM): a 4-byte encapsulation header
+``00 01 00 00``, then the message with each field aligned to its size relative to the end of that header.
+``std_msgs/Header`` is ``stamp.sec`` (int32) at 4, ``stamp.nanosec`` (uint32) at 8, the ``frame_id``
+length L (uint32, including the terminating NUL) at 12 and its characters from 16. Everything after the
+header is float64, aligned to 8, and of fixed size, so the z component is at a fixed distance from the end
+of the message whatever the frame id:
+
+* ``sensor_msgs/msg/Imu``: 296 bytes follow the header (orientation 4, its covariance 9,
+  angular_velocity 3, covariance 9, linear_acceleration 3, covariance 9 doubles); angular_velocity.z is
+  176 bytes before the end.
+* ``geometry_msgs/msg/Vector3Stamped``: 24 bytes follow; vector.z is the last 8.
+
+Each message's length is checked against the header's L; a message that does not fit the layout (big
+endian, or a different type) is decoded with ``rclpy.serialization`` instead, so the fast path is never
+silently wrong.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Final, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["LAYOUTS", "StampedLayout", "extract_stamped_z", "stamp_ns_of"]
+
+NANOSECONDS: Final = 1_000_000_000
+_LITTLE_ENDIAN_CDR: Final = b"\x00\x01"
+
+
+class StampedLayout:
+    """Where stamp and z sit in one message type with a leading Header and a fixed-size float64 tail.
+
+    Parameters
+    ----------
+    type_name : str
+        ROS type, e.g. ``"sensor_msgs/msg/Imu"``.
+    tail_size : int
+        Bytes after the header (aligned to 8) [bytes].
+    z_from_end : int
+        Distance of the z component's first byte from the end of the message [bytes].
+    """
+
+    def __init__(self, type_name: str, tail_size: int, z_from_end: int) -> None:
+        self.type_name = type_name
+        self.tail_size = tail_size
+        self.z_from_end = z_from_end
+
+    def expected_length(self, frame_id_length: NDArray[np.int64]) -> NDArray[np.int64]:
+        """Total message length for a frame id of L bytes (NUL included) [bytes]."""
+        header = 12 + frame_id_length
+        return 4 + ((header + 7) // 8) * 8 + self.tail_size
+
+
+LAYOUTS: Final[dict[str, StampedLayout]] = {
+    "imu": StampedLayout("sensor_msgs/msg/Imu", 296, 176),
+    "vector3_stamped": StampedLayout("geometry_msgs/msg/Vector3Stamped", 24, 8),
+}
+
+Kind = Literal["imu", "vector3_stamped"]
+
+
+def stamp_ns_of(sec: NDArray[np.int64], nanosec: NDArray[np.int64]) -> NDArray[np.int64]:
+    """``sec·10⁹ + nanosec`` in int64 [ns]."""
+    return sec.astype(np.int64) * NANOSECONDS + nanosec.astype(np.int64)
+
+
+def _decode_slow(messages: Sequence[bytes], kind: Kind) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    # Only for messages outside the fast layout; imported lazily so that the module needs no ROS otherwise.
+    from rclpy.serialization import deserialize_message
+
+    if kind == "imu":
+        from sensor_msgs.msg import Imu as cls
+    else:
+        from geometry_msgs.msg import Vector3Stamped as cls
+    stamps = np.empty(len(messages), np.int64)
+    values = np.empty(len(messages), np.float64)
+    for i, data in enumerate(messages):
+        msg = deserialize_message(bytes(data), cls)
+        stamps[i] = msg.header.stamp.sec * NANOSECONDS + msg.header.stamp.nanosec
+        values[i] = msg.angular_velocity.z if kind == "imu" else msg.vector.z
+    return stamps, values
+
+
+def extract_stamped_z(
+    messages: Sequence[bytes], kind: Kind = "imu"
+) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """Header stamps and z components of a batch of serialized messages, in the order given.
+
+    Parameters
+    ----------
+    messages : sequence of bytes
+        CDR bytes from ``raw=True`` subscriptions or a bag, all of the type ``kind``.
+    kind : {"imu", "vector3_stamped"}
+        ``sensor_msgs/msg/Imu`` (angular_velocity.z) or ``geometry_msgs/msg/Vector3Stamped`` (vector.z).
+
+    Returns
+    -------
+    stamps : ndarray of int64, shape (M,)
+        header.stamp [ns].
+    values : ndarray of float64, shape (M,)
+        The z component [rad/s for gyro rates].
+    """
+    layout = LAYOUTS[kind]
+    count = len(messages)
+    stamps = np.empty(count, np.int64)
+    values = np.empty(count, np.float64)
+    if count == 0:
+        return stamps, values
+    lengths = np.fromiter((len(m) for m in messages), np.int64, count)
+    slow: list[int] = []
+    # Messages of one length share one layout (only the frame id varies, and the length fixes its padded
+    # size), so each length is one vectorised read. A stream has one frame id: usually one group.
+    for length in np.unique(lengths).tolist():
+        rows = np.flatnonzero(lengths == length)
+        if length < 4 + 16 + layout.tail_size:
+            slow.extend(rows.tolist())
+            continue
+        block = np.frombuffer(b"".join(messages[i] for i in rows.tolist()), np.uint8).reshape(rows.size, length)
+        frame_len = block[:, 12:16].view("<u4")[:, 0].astype(np.int64)
+        fits = (block[:, 0] == 0) & (block[:, 1] == 1) & (layout.expected_length(frame_len) == length)
+        good = rows[fits]
+        stamps[good] = stamp_ns_of(block[fits, 4:8].view("<i4")[:, 0], block[fits, 8:12].view("<u4")[:, 0])
+        start = length - layout.z_from_end
+        values[good] = block[fits, start : start + 8].view("<f8")[:, 0]
+        slow.extend(rows[~fits].tolist())
+    if slow:
+        slow_stamps, slow_values = _decode_slow([messages[i] for i in slow], kind)
+        stamps[slow] = slow_stamps
+        values[slow] = slow_values
+    return stamps, values

@@ -1,0 +1,65 @@
+"""``python -m gyro_uq.merge``: combine the summaries of several UQ nodes (or hosts) into one, exactly.
+
+Usage::
+
+    python -m gyro_uq.merge hostA/uq_summary.json hostB/uq_summary.json -o merged/
+
+Each ``uq_summary.json`` carries the node's mergeable state (``state``, :meth:`UqAccumulator.to_dict`).
+Parts over disjoint (instance, time) samples — e.g. UQ nodes each given a ``namespaces`` subset of the
+instances, or one instance's run split in time — combine with Chan's formulae into the statistics a single
+node would have computed over all the samples (to rounding); a sample held by two parts is refused. The
+merged ``uq_summary.json`` and ``uq_summary.md`` are written to the output folder. Exit code 0, 2 on bad
+input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from gyro_uq.report import summary_markdown
+from gyro_uq.uq_accumulator import UqAccumulator
+
+__all__ = ["main", "merge_summaries"]
+
+
+def merge_summaries(paths: Sequence[Path]) -> UqAccumulator:
+    """The accumulator holding the merge of the states in the given ``uq_summary.json`` files.
+
+    Raises
+    ------
+    ValueError
+        If a file has no state, or the parts have different settings/origins or overlap.
+    """
+    parts = []
+    for path in paths:
+        data = json.loads(Path(path).read_text())
+        if "state" not in data:
+            raise ValueError(f"{path} has no mergeable state (written without it)")
+        parts.append(UqAccumulator.from_dict(data["state"]))
+    return UqAccumulator.combined(parts)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m gyro_uq.merge", description="Merge UQ summaries exactly.")
+    parser.add_argument("summaries", nargs="+", type=Path, help="uq_summary.json files")
+    parser.add_argument("-o", "--out", type=Path, required=True, help="output folder")
+    args = parser.parse_args(argv)
+    try:
+        merged = merge_summaries(args.summaries)
+    except (OSError, ValueError, KeyError) as error:
+        parser.error(str(error))
+    args.out.mkdir(parents=True, exist_ok=True)
+    summary = merged.summary()
+    summary["merged_from"] = [str(p) for p in args.summaries]
+    (args.out / "uq_summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False) + "\n")
+    (args.out / "uq_summary.md").write_text(summary_markdown(summary, title="Monte Carlo statistics (merged)"))
+    print(f"merged {len(args.summaries)} summaries of {len(merged.instances)} instances into {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,460 @@
+"""`gyro_uq_node` / `python -m gyro_uq` / `ros2 run gyro_uq node`: Monte Carlo statistics across emulator instances.
+
+A thin shell: the statistics are :class:`~gyro_uq.uq_accumulator.UqAccumulator` (ROS-free, mergeable),
+the parameters :mod:`gyro_uq.node_config`, the messages :mod:`gyro_uq.stats_messages`. This node only
+subscribes, batches and publishes.
+
+Subscribed (reliable, keep-last ``qos_depth``; ``raw=True``, the two needed fields are read straight from
+the CDR bytes by :mod:`gyro_uq.cdr`), per instance namespace ``<ns>`` (see :mod:`gyro_uq.node_config`):
+
+- ``<ns>/imu/data`` and ``<ns>/imu/data_raw`` (sensor_msgs/Imu): the channels ``data`` and ``raw``;
+- ``<ns>/truth/angular_velocity`` (geometry_msgs/Vector3Stamped): the truth (only the first instance's
+  with ``truth_mode`` shared, the default: one emulator feeds all its instances the same input);
+- ``<ns>/true_parameters`` (diagnostic_msgs/DiagnosticStatus, transient local): kept as metadata.
+
+Published (documented in :mod:`gyro_uq.stats_messages`): ``~/<channel>/ensemble``,
+``~/<channel>/instances``, ``~/<channel>/convergence/time_points``, ``~/<channel>/convergence/paths``
+(std_msgs/Float64MultiArray, every ``publish_period``) and a status on ``/diagnostics``. At shutdown
+(SIGINT/SIGTERM) the remaining samples are processed, the statistics are published once more and
+``uq_summary.json`` + ``uq_summary.md`` are written to ``summary_dir``.
+
+With ``record_path`` the node is also the recorder (one process, one subscription per topic: the
+cheapest way to record and process 100 instances at 200 Hz): every message it receives or publishes is
+written to a rosbag2-compatible MCAP bag (:class:`~gyro_uq.bag.BagWriter`), ``record_all`` adds every
+other visible topic through a :class:`~gyro_uq.bag.recorder.BagRecorder` in the same executor, and the
+instances' true parameters and seed are stored as MCAP metadata records ``gyro_sim/true_parameters/<ns>``
+and ``gyro_sim/run``, the UQ settings as ``gyro_uq/settings`` and the final summary as ``gyro_uq/summary``.
+The log time of a message is its wall-clock receive time.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import signal
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import Vector3Stamped
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import Imu
+from std_msgs.msg import Float64MultiArray
+
+from gyro_uq.bag.errors import BagError
+from gyro_uq.bag.qos import QosProfile
+from gyro_uq.bag.writer import BagWriter
+from gyro_uq.cdr import extract_stamped_z
+from gyro_uq.metadata_records import RUN_RECORD, parameter_records
+from gyro_uq.node_config import UQ_PARAMETERS, UqNodeConfig, instance_index, join_topic
+from gyro_uq.report import summary_markdown
+from gyro_uq.stats_messages import (
+    ENSEMBLE_FIELDS,
+    INSTANCE_FIELDS,
+    PATHS_FIELDS,
+    TIME_POINTS_FIELDS,
+    key_values_to_dict,
+    table_to_multiarray,
+    uq_status,
+)
+from gyro_uq.uq_accumulator import SHARED, UqAccumulator
+
+__all__ = ["NODE_NAME", "UqNode", "main"]
+
+NODE_NAME = "gyro_uq"
+SUMMARY_JSON = "uq_summary.json"
+SUMMARY_MD = "uq_summary.md"
+_DRAIN_S = 0.3  # after the stop: let in-flight messages (and the final /diagnostics) reach the recorder
+
+
+def _descriptor(name: str) -> ParameterDescriptor:
+    p = UQ_PARAMETERS[name]
+    unit = f" [{p.unit}]" if p.unit else ""
+    descriptor = ParameterDescriptor(name=name, description=f"{p.description}{unit}", read_only=True)
+    if isinstance(p.default, tuple):
+        descriptor.type = ParameterType.PARAMETER_STRING_ARRAY
+    return descriptor
+
+
+class UqNode(Node):
+    """Subscribes to N emulator instances and publishes their Monte Carlo statistics.
+
+    Parameters
+    ----------
+    **kwargs
+        Passed to :class:`rclpy.node.Node` (``context``, ``cli_args``, ``parameter_overrides``).
+
+    Raises
+    ------
+    ValueError
+        If a parameter value is invalid (the message names it).
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        for name, p in UQ_PARAMETERS.items():
+            default = list(p.default) if isinstance(p.default, tuple) else p.default
+            self.declare_parameter(name, default, _descriptor(name))
+        values = {name: self.get_parameter(name).value for name in UQ_PARAMETERS}
+        self.config = config = UqNodeConfig.from_values(values)
+        self.accumulator = UqAccumulator(config.settings(), config.time_origin_ns or None)
+        self._streams = {"data": config.imu_topic, "truth": config.truth_topic}
+        if config.raw_topic.strip("/"):
+            self._streams["raw"] = config.raw_topic
+        # Received serialized messages per (stream, instance), taken in batches by the process timer.
+        self._buffers: dict[tuple[str, int], list[bytes]] = {}
+        self._received: dict[str, int] = dict.fromkeys(self._streams, 0)
+        self._rate_window: tuple[float, dict[str, int]] = (time.monotonic(), dict(self._received))
+        self._rates: dict[str, float] = {}
+        self._namespaces: dict[str, int] = {}
+        self._instance_subscriptions: dict[str, Any] = {}
+        self._truth_subscribed = False
+        self.writer: BagWriter | None = None
+        if config.record_path:
+            self.writer = BagWriter(config.record_path, flush_interval_s=config.record_flush_interval)
+            self.writer.add_metadata(
+                "gyro_uq/settings",
+                {
+                    "parameters": json.dumps({k: list(v) if isinstance(v, tuple | list) else v
+                                              for k, v in values.items()}),
+                    "uq_settings": json.dumps(config.settings().to_dict()),
+                    "truth_mode": config.truth_mode,
+                },
+            )
+            self._flush_timer = self.create_timer(max(config.record_flush_interval / 4, 0.02), self.writer.maybe_flush)
+        self._recorded_topics: set[str] = set()
+        self._run_recorded = False
+
+        self._stream_qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=config.qos_depth, reliability=ReliabilityPolicy.RELIABLE
+        )
+        self._latched_qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=1,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
+        publish_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        self._stat_publishers: dict[str, Any] = {}
+        for channel in (c for c in ("data", "raw") if c in self._streams):
+            for table in ("ensemble", "instances", "convergence/time_points", "convergence/paths"):
+                name = f"~/{channel}/{table}"
+                publisher = self.create_publisher(Float64MultiArray, name, publish_qos)
+                self._stat_publishers[f"{channel}/{table}"] = publisher
+        self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._publish_qos = publish_qos
+
+        fixed = config.fixed_namespaces()
+        if fixed is not None:
+            for position, namespace in enumerate(fixed):
+                self._add_instance(namespace, instance_index(namespace, position, config.first_instance))
+        else:
+            self._discovery_timer = self.create_timer(config.discovery_period, self.discover)
+        self._process_timer = self.create_timer(config.process_period, self.process)
+        self._publish_timer = self.create_timer(config.publish_period, self.publish_statistics)
+        mode = "discovering instances" if fixed is None else f"{len(fixed)} instances"
+        self.get_logger().info(
+            f"Monte Carlo statistics of {mode} at {config.output_rate:g} Hz, channels "
+            f"{', '.join(c for c in ('data', 'raw') if c in self._streams)}, truth {config.truth_mode}"
+            + (f", recording to {config.record_path}" if config.record_path else "")
+        )
+
+    # ------------------------------------------------------------------------------------------ topics
+
+    def recorder_exclude_patterns(self) -> tuple[str, ...]:
+        """Regexes of the topics this node writes to the bag itself (a same-process recorder leaves them out).
+
+        Its statistics topics, and every instance topic it may subscribe to: the rate channels and the
+        true parameters, and the truth topics with ``truth_mode`` per_instance. With shared truth the
+        recorder records every truth topic itself (the node writes none), so none is recorded twice
+        whichever of the two discovers a topic first. ``record_exclude`` is added.
+        """
+        config = self.config
+        fixed = config.fixed_namespaces()
+        instance = "|".join(re.escape(n) for n in fixed) if fixed is not None else config.namespace_pattern
+        names = [config.imu_topic, config.parameters_topic]
+        if "raw" in self._streams:
+            names.append(config.raw_topic)
+        if config.truth_mode == "per_instance":
+            names.append(config.truth_topic)
+        prefix = re.escape(join_topic(config.emulator_namespace, "", "").rstrip("/"))
+        alternatives = "|".join(re.escape(n.strip("/")) for n in names)
+        patterns = [f"{prefix}/(?:{instance})/(?:{alternatives})" if instance else f"{prefix}/(?:{alternatives})"]
+        if fixed is not None and "" in fixed:
+            patterns.append(f"{prefix}/(?:{alternatives})")
+        patterns += [re.escape(p.topic_name) for p in self._stat_publishers.values()]
+        if config.record_exclude:
+            patterns.append(config.record_exclude)
+        return tuple(patterns)
+
+    def discover(self) -> None:
+        """Subscribe to instances that appeared in the graph (when no fixed list is given)."""
+        for topic, _ in self.get_topic_names_and_types():
+            namespace = self.config.discovered_namespace(topic)
+            if namespace is not None and namespace not in self._namespaces:
+                index = instance_index(namespace, len(self._namespaces), self.config.first_instance)
+                self._add_instance(namespace, index)
+
+    def _add_instance(self, namespace: str, instance: int) -> None:
+        config = self.config
+        self._namespaces[namespace] = instance
+        for stream, name in self._streams.items():
+            if stream == "truth":
+                if config.truth_mode == "shared" and self._truth_subscribed:
+                    continue
+                self._truth_subscribed = True
+                key = SHARED if config.truth_mode == "shared" else instance
+                self._subscribe_samples(config.topic(namespace, name), Vector3Stamped, "truth", key)
+            else:
+                self._subscribe_samples(config.topic(namespace, name), Imu, stream, instance)
+        topic = config.topic(namespace, config.parameters_topic)
+        self._instance_subscriptions[topic] = self.create_subscription(
+            DiagnosticStatus, topic, self._parameters_callback(topic, namespace, instance), self._latched_qos, raw=True
+        )
+
+    def _subscribe_samples(self, topic: str, cls: type, stream: str, key: int) -> None:
+        buffer: list[bytes] = []
+        self._buffers[(stream, key)] = buffer
+        # Shared truth is recorded by the same-process recorder (see recorder_exclude_patterns).
+        record = not (stream == "truth" and self.config.truth_mode == "shared")
+        self._instance_subscriptions[topic] = self.create_subscription(
+            cls, topic, self._sample_callback(topic, cls, buffer, record), self._stream_qos, raw=True
+        )
+
+    def _sample_callback(self, topic: str, cls: type, buffer: list[bytes], record: bool) -> Callable[[bytes], None]:
+        if self.writer is None or not record:
+            # The whole callback is a C-level list append: the cheapest possible per-message work.
+            return buffer.append
+        append, write, now = buffer.append, self.writer.write, time.time_ns
+        type_name = f"{cls.__module__.split('.')[0]}/msg/{cls.__name__}"
+
+        def append_and_write(data: bytes) -> None:
+            if topic not in self._recorded_topics:
+                self._register(topic, type_name)
+            append(data)
+            write(topic, data, now())
+
+        return append_and_write
+
+    def _parameters_callback(self, topic: str, namespace: str, instance: int) -> Callable[[bytes], None]:
+        def on_parameters(data: bytes) -> None:
+            status = deserialize_message(data, DiagnosticStatus)
+            values = key_values_to_dict(status.values)
+            name = namespace or status.name or f"instance_{instance}"
+            self.accumulator.add_metadata(f"true_parameters/{name}", values)
+            origin = values.get("time_origin_ns")
+            if origin and self.accumulator.origin_ns is None:
+                self.accumulator.set_origin(int(origin))
+            if self.writer is not None:
+                self._register(topic, "diagnostic_msgs/msg/DiagnosticStatus")
+                self.writer.write(topic, data, time.time_ns())
+                for record, content in parameter_records(name, values).items():
+                    if record == RUN_RECORD:
+                        if self._run_recorded:
+                            continue
+                        self._run_recorded = True
+                        content = {**content, "instances": str(len(self._namespaces))}
+                    self.writer.add_metadata(record, content)
+
+        return on_parameters
+
+    def _register(self, topic: str, type_name: str, qos: Sequence[QosProfile] | None = None) -> None:
+        """Declare a topic in the bag with the QoS its publishers offer (as rosbag2 records them)."""
+        assert self.writer is not None
+        if qos is None:
+            infos = self.get_publishers_info_by_topic(topic)
+            qos = [QosProfile.from_rclpy(i.qos_profile) for i in infos]
+            hashes = {str(i.topic_type_hash) for i in infos}
+            announced = hashes.pop() if len(hashes) == 1 else None
+        else:
+            announced = None
+        self.writer.add_topic(
+            topic, type_name, list(qos) or None,
+            type_description_hash=announced if announced and announced.startswith("RIHS") else None,
+        )
+        self._recorded_topics.add(topic)
+
+    # ------------------------------------------------------------------------------------------ processing
+
+    def process(self) -> None:
+        """Parse every buffered message and feed the accumulator (vectorised per stream)."""
+        acc = self.accumulator
+        for stream in self._streams:
+            parts: list[bytes] = []
+            keys: list[int] = []
+            counts: list[int] = []
+            for (s, key), buffer in self._buffers.items():
+                if s != stream or not buffer:
+                    continue
+                # Swap rather than copy: the callbacks keep appending to the same list object.
+                taken = buffer[:]
+                del buffer[: len(taken)]
+                parts.extend(taken)
+                keys.append(key)
+                counts.append(len(taken))
+            if not parts:
+                continue
+            self._received[stream] += len(parts)
+            stamps, values = extract_stamped_z(parts, "vector3_stamped" if stream == "truth" else "imu")
+            acc.add(stream, np.repeat(np.asarray(keys, np.int64), counts), stamps, values)
+        acc.process()
+
+    # ------------------------------------------------------------------------------------------ publication
+
+    def publish_statistics(self, final: bool = False) -> None:
+        """Publish the tables and the /diagnostics status (each ensemble row once, when final)."""
+        acc = self.accumulator
+        now = time.monotonic()
+        start, previous = self._rate_window
+        if now > start:
+            self._rates = {s: (self._received[s] - previous[s]) / (now - start) for s in self._received}
+        self._rate_window = (now, dict(self._received))
+        through = acc.newest_index if final else acc.publishable_through()
+        for channel in acc.channels_with_data():
+            if f"{channel}/ensemble" not in self._stat_publishers:
+                continue
+            ensemble = acc.ensemble_table(channel, after=acc.published_through, through=through)
+            if ensemble["time_index"].size:
+                self._publish(f"{channel}/ensemble", table_to_multiarray(ensemble, ENSEMBLE_FIELDS, "time"))
+            self._publish(
+                f"{channel}/instances", table_to_multiarray(acc.instance_table(channel), INSTANCE_FIELDS, "instance")
+            )
+            self._publish(
+                f"{channel}/convergence/time_points",
+                table_to_multiarray(acc.temporal_convergence_table(channel), TIME_POINTS_FIELDS, "n_points"),
+            )
+            self._publish(
+                f"{channel}/convergence/paths",
+                table_to_multiarray(acc.path_convergence_table(channel), PATHS_FIELDS, "n_paths"),
+            )
+        if through is not None:
+            acc.mark_published(through)
+        array = DiagnosticArray(status=[uq_status(acc, self.get_fully_qualified_name(), self._rates, final)])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._diagnostics.publish(array)
+
+    def _publish(self, key: str, msg: Float64MultiArray) -> None:
+        publisher = self._stat_publishers[key]
+        publisher.publish(msg)
+        if self.writer is not None:
+            topic = publisher.topic_name
+            if topic not in self._recorded_topics:
+                self._register(topic, "std_msgs/msg/Float64MultiArray", [QosProfile.from_rclpy(self._publish_qos)])
+            self.writer.write(topic, serialize_message(msg), time.time_ns())
+
+    # ------------------------------------------------------------------------------------------ shutdown
+
+    def finish(self, publish: bool = True) -> dict[str, Any]:
+        """Process everything left, publish the final statistics, write the summary; return it."""
+        self.process()
+        self.accumulator.process(final=True)
+        if publish:
+            self.publish_statistics(final=True)
+        summary = self.accumulator.summary()
+        summary["node"] = {
+            "received": dict(self._received),
+            "namespaces": dict(self._namespaces),
+            "record_path": self.config.record_path,
+        }
+        if self.config.summary_dir:
+            folder = Path(self.config.summary_dir)
+            folder.mkdir(parents=True, exist_ok=True)
+            (folder / SUMMARY_JSON).write_text(json.dumps(summary, indent=1, allow_nan=False) + "\n")
+            (folder / SUMMARY_MD).write_text(summary_markdown(summary))
+        if self.writer is not None and not self.writer.closed:
+            # The summary without the (large) mergeable state, which is in the JSON file.
+            compact = {k: v for k, v in summary.items() if k != "state"}
+            self.writer.add_metadata("gyro_uq/summary", {"json": json.dumps(compact, allow_nan=False)})
+        return summary
+
+
+def _stop_flag() -> tuple[list[bool], dict[int, Any]]:
+    stop = [False]
+
+    def on_signal(signum: int, frame: Any) -> None:
+        # A flag, not an exception: the executor's C++ loop must not be unwound from a signal handler.
+        stop[0] = True
+
+    handlers = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    return stop, handlers
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Run the UQ node until SIGINT or SIGTERM; 0 on a clean stop, 2 on invalid parameters or record_path.
+
+    The signals only set a flag (rclpy's own handlers are not installed, so the context stays valid):
+    the node then processes what is left, publishes the final statistics, writes the summary and closes
+    the bag before it is destroyed.
+    """
+    stop, handlers = _stop_flag()
+    node: UqNode | None = None
+    recorder: Node | None = None
+    executor: Any = None
+    code = 0
+    try:
+        rclpy.init(args=list(args) if args is not None else None, signal_handler_options=SignalHandlerOptions.NO)
+        node = UqNode()
+        if node.config.executor == "events":
+            from rclpy.experimental import EventsExecutor
+
+            executor = EventsExecutor()
+        else:
+            executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        if node.writer is not None and node.config.record_all:
+            from gyro_uq.bag.recorder import BagRecorder, RecordOptions
+
+            options = RecordOptions(
+                record_all=True,
+                exclude=node.recorder_exclude_patterns(),
+                discovery_period_s=node.config.discovery_period,
+            )
+            recorder = BagRecorder(node.writer, options, node_name=f"{NODE_NAME}_recorder", message_info=False)
+            executor.add_node(recorder)
+        while not stop[0] and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+        if rclpy.ok():
+            deadline = time.monotonic() + _DRAIN_S
+            while time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.02)
+            node.finish(publish=True)
+            deadline = time.monotonic() + _DRAIN_S
+            while time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.02)
+        else:
+            node.finish(publish=False)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        if node is not None:
+            node.finish(publish=False)
+    except (ValueError, BagError) as error:
+        # A bad parameter value, or a record_path that exists and is not empty: one line, no traceback.
+        rclpy.logging.get_logger(NODE_NAME).error(f"invalid parameters: {error}")
+        code = 2
+    finally:
+        for sig in handlers:
+            signal.signal(sig, signal.SIG_IGN)  # a second signal must not interrupt the cleanup
+        if node is not None and node.writer is not None:
+            metadata = node.writer.close()
+            print(f"gyro_uq: wrote {metadata.message_count} messages to {node.config.record_path}", file=sys.stderr)
+        if recorder is not None:
+            recorder.destroy_node()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,150 @@
+"""Markdown text of a UQ summary (the dict of :meth:`gyro_uq.uq_accumulator.UqAccumulator.summary`).
+
+Used by the UQ node for ``uq_summary.md`` and by the analysis for its report, so both read the same.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+__all__ = ["format_number", "markdown_table", "summary_markdown"]
+
+_MAX_INSTANCE_ROWS = 50
+
+
+def format_number(value: Any, digits: int = 4) -> str:
+    """A number for a table: ``n/a`` for None/NaN, integers as such, floats with ``digits`` significant."""
+    if value is None:
+        return "n/a"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, int):
+        return str(value)
+    number = float(value)
+    if not math.isfinite(number):
+        return "n/a"
+    return f"{number:.{digits}g}"
+
+
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    """A GitHub Markdown table; cells are formatted with :func:`format_number` unless already text."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for row in rows:
+        cells = [c if isinstance(c, str) else format_number(c) for c in row]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _interval(entry: Mapping[str, Any], key: str) -> str:
+    low, high = entry.get(key) or (None, None)
+    return f"[{format_number(low)}, {format_number(high)}]"
+
+
+def summary_markdown(summary: Mapping[str, Any], title: str = "Monte Carlo statistics (gyro_uq)") -> str:
+    """The summary as Markdown: settings, loss, statistics across instances, convergence, per instance."""
+    settings = summary["settings"]
+    confidence = settings["confidence"]
+    start, end = summary["steady_window_s"]
+    lines = [f"# {title}", ""]
+    lines.append(
+        f"{len(summary['instances'])} instances, sample period {settings['sample_period_ns'] / 1e6:g} ms, "
+        f"time origin {summary['origin_ns']} ns. Steady window: {start:g} s to "
+        f"{'the end of the run' if end is None else f'{end:g} s'} after the origin"
+        + (f", and only where the truth has been constant for {settings['settle_time']:g} s"
+           if settings["settle_time"] else "")
+        + f". Intervals at {confidence:.0%} (Student t for means, chi-square for standard deviations)."
+    )
+    lines += ["", "## Loss", ""]
+    verdict = "**Samples were lost:**"
+    if summary["lossless"]:
+        verdict = "**No sample was lost, duplicated or unmatched.**"
+    late = summary.get("late", 0)
+    if late:
+        verdict += (f" {late} samples arrived late (after the live ensemble row of their time had been published): "
+                    "they are in these final statistics.")
+    lines += [verdict, ""]
+    counters = ("received", "missing", "missing_start", "missing_end", "gaps", "duplicates", "out_of_order", "late",
+                "matched", "unmatched")
+    rows = [[stream, *(entry.get(k, "") for k in counters)] for stream, entry in summary["loss"].items()]
+    lines += [markdown_table(["stream", *counters], rows), ""]
+    lines.append(
+        "missing: time indices between an instance's first and newest sample that never arrived; missing_start / "
+        "missing_end: samples before an instance's first / after its newest that other instances have; late: "
+        "arrived after its ensemble row was published (still in these final statistics); unmatched: no truth."
+    )
+    for channel, data in summary["channels"].items():
+        name = {"data": "imu/data (demodulated, calibrated)", "raw": "imu/data_raw (raw)"}.get(channel, channel)
+        lines += ["", f"## Channel {channel}: {name}", ""]
+        across = data["across_instances"]
+        rows = []
+        for quantity, label in (
+            ("error_mean", "temporal mean of the rate error [rad/s]"),
+            ("error_std", "temporal std of the rate error [rad/s]"),
+            ("bias", "bias [rad/s]"),
+            ("scale_factor", "scale factor [1]"),
+        ):
+            entry = across[quantity]
+            rows.append([label, entry["count"], entry["mean"], _interval(entry, "mean_ci"), entry["std"],
+                         _interval(entry, "std_ci")])
+        lines += [
+            "Across instances (each instance's steady-window result is one sample path):",
+            "",
+            markdown_table(["quantity", "instances", "mean", "mean CI", "std", "std CI"], rows),
+            "",
+        ]
+        points = data["convergence_points"]
+        tol = settings["convergence_tolerance"]
+        rtol = settings["convergence_rtol"]
+        lines += [
+            f"Convergence points (first n from which the estimate stays within the tolerance and its interval "
+            f"half-width is below it; means ±{tol:g} rad/s, standard deviations ±{rtol:.0%}):",
+            "",
+            markdown_table(
+                ["estimate", "converged from n ="],
+                [
+                    ["instance-averaged temporal mean vs time points", _n(points["time_points_mean"])],
+                    ["instance-averaged temporal std vs time points", _n(points["time_points_std"])],
+                    ["ensemble mean of temporal means vs sample paths", _n(points["paths_mean"])],
+                    ["ensemble std of temporal means vs sample paths", _n(points["paths_std"])],
+                ],
+            ),
+            "",
+        ]
+        table = data["instances"]
+        count = len(table["instance"])
+        shown = min(count, _MAX_INSTANCE_ROWS)
+        rows = []
+        for i in range(shown):
+            rows.append([table["instance"][i], table["steady_count"][i], table["error_mean"][i], table["error_std"][i],
+                         table["bias"][i], table["bias_stderr"][i], table["scale_factor"][i],
+                         table["scale_factor_stderr"][i], table["missing"][i], table["late"][i]])
+        lines += [
+            "Per instance (steady window; bias and scale factor from the least-squares fit rate = b + s·truth; "
+            "n/a scale factor: the truth was constant over the window):",
+            "",
+            markdown_table(
+                ["instance", "steady n", "mean error", "std error", "bias", "bias se", "scale factor", "sf se",
+                 "missing", "late"],
+                rows,
+            ),
+        ]
+        if count > shown:
+            lines.append(f"\n({count - shown} more instances in the JSON summary.)")
+        ensemble = data["ensemble"]
+        if ensemble["time"]:
+            lines += [
+                "",
+                f"Ensemble: {len(ensemble['time'])} sample times from {format_number(ensemble['time'][0])} s to "
+                f"{format_number(ensemble['time'][-1])} s, with {format_number(min(ensemble['count']))} to "
+                f"{format_number(max(ensemble['count']))} instances each.",
+            ]
+    metadata = summary.get("metadata") or {}
+    if metadata:
+        lines += ["", "## Metadata", "", f"{len(metadata)} records (true parameters per instance) in the JSON summary."]
+    return "\n".join(lines) + "\n"
+
+
+def _n(value: Any) -> str:
+    return "not converged" if value is None else str(value)

@@ -1,0 +1,1414 @@
+"""Online Monte Carlo statistics over many gyro instances, with loss accounting: the UQ node's engine.
+
+Free of ROS: the node (:mod:`gyro_uq.node`) feeds it arrays of (instance, stamp, value) per stream; the
+offline analysis and the tests feed it the same arrays read from a bag or computed by the physics core.
+Every update is vectorised across instances (grouped moments with ``bincount``), so the cost per sample
+is a few hundred nanoseconds whatever the number of instances.
+
+Streams and channels
+--------------------
+Each instance has up to three input streams: ``truth`` (the true input rate Ω), ``data`` (the demodulated,
+calibrated rate of ``imu/data``) and ``raw`` (the uncalibrated rate of ``imu/data_raw``). A *channel* is a
+rate stream joined with the truth at equal time index: the rate error e = ω̂ − Ω exists only where both
+arrived. Truth may be per instance or shared by all (key :data:`SHARED`); an instance without truth of its
+own uses the shared one.
+
+Time
+----
+Stamps [ns] are quantised to integer time indices k = round(stamp/P) with the sample period P
+(:func:`~gyro_uq.statistics.time_index_from_stamp`), so instances meet at equal k whatever the arrival
+order. Times are reported relative to a *time origin* t0, the emulator's sample-clock anchor (the stamp of
+its sample 0). :meth:`UqAccumulator.set_origin` gives it explicitly; otherwise the first stamp seen minus
+one period is taken, which is right when the run's first sample was received.
+
+The steady criterion (explicit and configurable)
+------------------------------------------------
+A sample at time t = (k − k0)·P is *steady* when
+
+* ``steady_start <= t < steady_end`` — the thesis' statistics after the transient (``steady_end`` None:
+  to the end of the run), and
+* if ``settle_time`` > 0: the truth did not change during the ``settle_time`` before it — the same
+  criterion after every change of the input (each level of a staircase). A truth sample is a change when
+  it differs from the previous truth sample by more than ``truth_tolerance``.
+
+Statistics (all mergeable, Welford/Chan)
+----------------------------------------
+Per channel:
+
+* ensemble: across instances at each time index, of (ω̂, e), every matched sample (transient included);
+* temporal: per instance, of (ω̂, e) over its steady samples;
+* temporal convergence: per instance, moments of e over consecutive blocks of ``convergence_step`` time
+  indices from the window start; the prefix of b blocks is the estimate from the first b·step time points
+  (thesis §2.5.3: 100, 200, ... up to 6000);
+* bias and scale factor: per instance, least squares ω̂ = b + s·Ω over the settled samples from
+  ``steady_start`` to the end of the run (``steady_end`` bounds only the temporal statistics, so a run can
+  hold the input constant over the thesis window and change it afterwards to excite the fit), from
+  bivariate moments (the estimates of :func:`~gyro_uq.statistics.fit_bias_scale_factor`).
+
+Convergence over sample paths (the first n instances) is computed from the per-instance temporal results
+(:func:`~gyro_uq.statistics.ensemble_convergence`). Accumulators over disjoint (instance, time) samples,
+from several UQ nodes or hosts, combine exactly with :meth:`UqAccumulator.merge` (also after
+:meth:`UqAccumulator.to_dict`/:meth:`UqAccumulator.from_dict`); a sample counted by both parts is refused.
+
+Loss is never silent
+--------------------
+Per stream and instance (:class:`StreamCounters`): ``received``; ``duplicates`` (a time index seen before,
+dropped); ``out_of_order`` (older than the newest seen); ``gaps`` (forward jumps over indices not received,
+as events); ``missing`` (indices between the first and the newest received that never arrived: the loss);
+``late`` (arrived at or below the *publish horizon*: after the ensemble row of its time had been
+published; it still counts in the final statistics). Relative to the other instances of the stream:
+``missing_start`` (its first sample is later than the earliest first sample of any instance: it joined
+late, or its first samples were lost) and ``missing_end`` (its newest is older than the newest of any
+instance). Per channel and instance: ``matched`` and ``unmatched`` (no truth arrived within
+``truth_retention``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import asdict, dataclass, field
+from typing import Any, Final, Self
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from gyro_uq.statistics import (
+    RunningMoments,
+    _IntervalSet,  # the statistics module's run-length coverage sets: the same bookkeeping, reused
+    convergence_point,
+    ensemble_convergence,
+    time_index_from_stamp,
+)
+
+__all__ = [
+    "CHANNELS",
+    "SHARED",
+    "STREAMS",
+    "BivariateMoments",
+    "StreamCounters",
+    "UqAccumulator",
+    "UqSettings",
+    "fit_from_moments",
+    "grouped_moments",
+]
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+
+SHARED: Final = -1
+"""Instance key of a truth stream shared by every instance."""
+CHANNELS: Final = ("data", "raw")
+"""Rate streams: ``data`` = imu/data (demodulated, calibrated), ``raw`` = imu/data_raw."""
+STREAMS: Final = ("truth", *CHANNELS)
+LOSS_COUNTERS: Final = ("received", "duplicates", "out_of_order", "late", "gaps", "missing")
+
+_FORMAT: Final = 1
+_RATE, _ERROR = 0, 1  # components of the (rate, error) pairs
+_BLOCK: Final = 4096  # time indices per ensemble storage block
+
+
+# ---------------------------------------------------------------------------------------------- settings
+
+
+@dataclass(frozen=True)
+class UqSettings:
+    """What the accumulator computes and how it treats time.
+
+    Attributes
+    ----------
+    sample_period_ns : int
+        Output sample period P [ns], e.g. 5_000_000 at 200 Hz.
+    steady_start : float
+        Start of the steady window after the time origin [s]; the transient before it is left out.
+    steady_end : float or None
+        End of the steady window [s] (exclusive); None for no end.
+    settle_time : float
+        If > 0, a sample is steady only if the truth was constant during the preceding settle_time [s].
+        An accumulator that starts mid-run (a part of a time split) needs the truth from settle_time
+        before its first rate sample to judge its first samples as the whole-run accumulator does.
+    truth_tolerance : float
+        A truth sample differing from the previous one by more than this is a change [rad/s].
+    convergence_step : int
+        Time indices per step of the temporal convergence table (thesis: 100).
+    confidence : float
+        Level of every confidence interval, in (0, 1).
+    late_after : float
+        An ensemble row is final (publishable) once a sample this much later [s] has been seen; samples
+        that arrive at or below the published horizon count as late. 3 s rides out the stalls of a
+        subscriber process on a loaded machine (and Fast DDS's 3 s heartbeat, after which a reliable
+        writer repairs a dropped sample).
+    truth_retention : float
+        How long truth is kept for rate samples that arrive after it, and how long a rate sample waits
+        for its truth before it counts as unmatched [s].
+    min_excitation : float
+        Smallest truth standard deviation over the steady samples for fitting a scale factor [rad/s].
+    convergence_tolerance : float
+        Absolute tolerance of the convergence points of means [rad/s].
+    convergence_rtol : float
+        Relative tolerance of the convergence points of standard deviations.
+    """
+
+    sample_period_ns: int
+    steady_start: float = 0.1
+    steady_end: float | None = None
+    settle_time: float = 0.0
+    truth_tolerance: float = 1e-9
+    convergence_step: int = 100
+    confidence: float = 0.95
+    late_after: float = 3.0
+    truth_retention: float = 10.0
+    min_excitation: float = 1e-6
+    convergence_tolerance: float = 1e-3
+    convergence_rtol: float = 0.05
+
+    def __post_init__(self) -> None:
+        if isinstance(self.sample_period_ns, bool) or int(self.sample_period_ns) <= 0:
+            raise ValueError(f"sample_period_ns={self.sample_period_ns!r} must be a positive number of ns")
+        object.__setattr__(self, "sample_period_ns", int(self.sample_period_ns))
+        _check_at_least("steady_start", self.steady_start, 0.0)
+        if self.steady_end is not None and not float(self.steady_end) > float(self.steady_start):
+            raise ValueError(
+                f"steady_end={self.steady_end!r} s must be greater than steady_start={self.steady_start!r} s"
+            )
+        for name in ("settle_time", "truth_tolerance", "late_after", "min_excitation", "convergence_tolerance",
+                     "convergence_rtol"):
+            _check_at_least(name, getattr(self, name), 0.0)
+        _check_at_least("truth_retention", self.truth_retention, 0.0, strict=True)
+        if int(self.convergence_step) < 1:
+            raise ValueError(f"convergence_step={self.convergence_step!r} must be >= 1")
+        if not 0.0 < float(self.confidence) < 1.0:
+            raise ValueError(f"confidence={self.confidence!r} must lie in (0, 1)")
+
+    @property
+    def sample_period(self) -> float:
+        """P [s]."""
+        return self.sample_period_ns * 1e-9
+
+    def samples(self, seconds: float) -> int:
+        """A duration [s] in whole sample periods (rounded to the nearest)."""
+        return round(seconds / self.sample_period)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _check_at_least(name: str, value: Any, minimum: float, *, strict: bool = False) -> None:
+    number = float(value)
+    if not math.isfinite(number) or number < minimum or (strict and number == minimum):
+        raise ValueError(f"{name}={value!r} must be finite and {'>' if strict else '>='} {minimum:g}")
+
+
+# ---------------------------------------------------------------------------------------------- vector math
+
+
+def grouped_moments(keys: IntArray, values: FloatArray) -> tuple[IntArray, IntArray, FloatArray, FloatArray]:
+    """Count, mean and M2 of ``values`` (M, C) for each distinct key (two-pass within each group).
+
+    Returns
+    -------
+    unique_keys : (G,) int64, sorted
+    count : (G,) int64
+    mean : (G, C) float64
+    m2 : (G, C) float64
+    """
+    unique, inverse = np.unique(keys, return_inverse=True)
+    groups = unique.size
+    count = np.bincount(inverse, minlength=groups)
+    columns = values.shape[1]
+    sums = np.empty((groups, columns))
+    for c in range(columns):
+        sums[:, c] = np.bincount(inverse, weights=values[:, c], minlength=groups)
+    mean = sums / count[:, None]
+    deviation = values - mean[inverse]
+    m2 = np.empty((groups, columns))
+    for c in range(columns):
+        m2[:, c] = np.bincount(inverse, weights=deviation[:, c] * deviation[:, c], minlength=groups)
+    return unique, count.astype(np.int64), mean, m2
+
+
+def _chan(
+    n_a: IntArray, mean_a: FloatArray, m2_a: FloatArray, n_b: IntArray, mean_b: FloatArray, m2_b: FloatArray
+) -> tuple[IntArray, FloatArray, FloatArray]:
+    """Chan, Golub & LeVeque pairwise combination, elementwise; counts broadcast over trailing axes."""
+    n = n_a + n_b
+    fa = n_a.astype(np.float64)[..., None] if mean_a.ndim > n_a.ndim else n_a.astype(np.float64)
+    fb = n_b.astype(np.float64)[..., None] if mean_b.ndim > n_b.ndim else n_b.astype(np.float64)
+    fn = fa + fb
+    safe_a = np.where(fa > 0, mean_a, 0.0)
+    safe_b = np.where(fb > 0, mean_b, 0.0)
+    delta = safe_b - safe_a
+    weight = np.divide(fb, fn, out=np.zeros_like(fn * delta), where=fn > 0)
+    cross = np.divide(fa * fb, fn, out=np.zeros_like(fn * delta), where=fn > 0)
+    mean = safe_a + delta * weight
+    m2 = m2_a + m2_b + delta * delta * cross
+    return n, mean, m2
+
+
+def fit_from_moments(
+    count: IntArray,
+    mean_x: FloatArray,
+    mean_y: FloatArray,
+    cxx: FloatArray,
+    cyy: FloatArray,
+    cxy: FloatArray,
+    max_abs_x: FloatArray,
+    min_excitation: float = 0.0,
+) -> dict[str, NDArray[Any]]:
+    """Least squares y = bias + scale_factor·x from bivariate moments, vectorised.
+
+    The same estimates, standard errors and "constant truth" rule as
+    :func:`~gyro_uq.statistics.fit_bias_scale_factor`: where the truth x does not vary (standard deviation
+    at most ``min_excitation`` or 1e-10 of max |x|) the scale factor is NaN and the bias is mean(y − x).
+
+    Returns
+    -------
+    dict of ndarray
+        ``bias`` [unit of y], ``scale_factor`` [1], ``bias_stderr``, ``scale_factor_stderr``,
+        ``residual_std``, ``excited`` (bool).
+    """
+    n = count.astype(np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        truth_std = np.sqrt(np.maximum(cxx, 0.0) / (n - 1))
+        excited = (count >= 2) & (truth_std > min_excitation) & (truth_std > 1e-10 * max_abs_x) & (cxx > 0.0)
+        safe_cxx = np.where(excited, cxx, 1.0)
+        scale = np.where(excited, cxy / safe_cxx, np.nan)
+        bias = np.where(excited, mean_y - np.where(excited, scale, 0.0) * mean_x, mean_y - mean_x)
+        ssr = np.where(excited, cyy - cxy * cxy / safe_cxx, cyy - 2.0 * cxy + cxx)
+        dof = np.where(excited, n - 2, n - 1)
+        residual_var = np.where(dof > 0, np.maximum(ssr, 0.0) / np.where(dof > 0, dof, 1.0), np.nan)
+        scale_se = np.where(excited, np.sqrt(residual_var / safe_cxx), np.nan)
+        bias_se = np.where(
+            excited, np.sqrt(residual_var * (1.0 / n + mean_x**2 / safe_cxx)), np.sqrt(residual_var / n)
+        )
+    bias = np.where(count > 0, bias, np.nan)
+    return {
+        "bias": bias,
+        "scale_factor": scale,
+        "bias_stderr": bias_se,
+        "scale_factor_stderr": scale_se,
+        "residual_std": np.sqrt(residual_var),
+        "excited": excited,
+    }
+
+
+@dataclass
+class BivariateMoments:
+    """Mergeable sufficient statistics of pairs (x, y): count, means, co-moments and max |x|.
+
+    Chan's update extended to the cross term: with n = n_a + n_b, δx = x̄_b − x̄_a, δy = ȳ_b − ȳ_a,
+    C_xy = C_xy,a + C_xy,b + δx·δy·n_a·n_b/n (and likewise C_xx, C_yy).
+    """
+
+    count: int = 0
+    mean_x: float = 0.0
+    mean_y: float = 0.0
+    cxx: float = 0.0
+    cyy: float = 0.0
+    cxy: float = 0.0
+    max_abs_x: float = 0.0
+
+    @classmethod
+    def from_samples(cls, x: ArrayLike, y: ArrayLike) -> BivariateMoments:
+        """Two-pass moments of one batch."""
+        xs, ys = np.asarray(x, np.float64).ravel(), np.asarray(y, np.float64).ravel()
+        if xs.size == 0:
+            return cls()
+        mx, my = float(xs.mean()), float(ys.mean())
+        dx, dy = xs - mx, ys - my
+        return cls(int(xs.size), mx, my, float(dx @ dx), float(dy @ dy), float(dx @ dy), float(np.abs(xs).max()))
+
+    def merge(self, other: BivariateMoments) -> Self:
+        """Combine another part into this one (exact up to rounding)."""
+        if other.count == 0:
+            return self
+        if self.count == 0:
+            self.__dict__.update(asdict(other))
+            return self
+        n = self.count + other.count
+        dx, dy = other.mean_x - self.mean_x, other.mean_y - self.mean_y
+        cross = self.count * other.count / n
+        self.mean_x += dx * other.count / n
+        self.mean_y += dy * other.count / n
+        self.cxx += other.cxx + dx * dx * cross
+        self.cyy += other.cyy + dy * dy * cross
+        self.cxy += other.cxy + dx * dy * cross
+        self.max_abs_x = max(self.max_abs_x, other.max_abs_x)
+        self.count = n
+        return self
+
+    def fit(self, min_excitation: float = 0.0) -> dict[str, float | bool]:
+        """:func:`fit_from_moments` of these moments, as scalars."""
+        values = fit_from_moments(*(np.array([v]) for v in asdict(self).values()), min_excitation=min_excitation)
+        return {k: (bool(v[0]) if k == "excited" else float(v[0])) for k, v in values.items()}
+
+
+# ---------------------------------------------------------------------------------------------- counters
+
+
+@dataclass
+class StreamCounters:
+    """Arrival bookkeeping of one stream of one instance (meanings in the module docstring)."""
+
+    received: int = 0
+    duplicates: int = 0
+    out_of_order: int = 0
+    late: int = 0
+    gaps: int = 0
+    first_index: int | None = None
+    newest_index: int | None = None
+    coverage: _IntervalSet = field(default_factory=_IntervalSet.empty, repr=False)
+
+    @property
+    def distinct(self) -> int:
+        """Distinct time indices received."""
+        return self.coverage.size
+
+    @property
+    def missing(self) -> int:
+        """Indices between the first and the newest received that never arrived (lost or skipped)."""
+        if self.first_index is None or self.newest_index is None:
+            return 0
+        return self.newest_index - self.first_index + 1 - self.distinct
+
+    def observe(self, index: IntArray, horizon: int | None) -> BoolArray:
+        """Count a batch given in arrival order; return the mask of the samples that are not duplicates."""
+        n = int(index.size)
+        if n == 0:
+            return np.ones(0, bool)
+        self.received += n
+        first, last = int(index[0]), int(index[-1])
+        step = np.diff(index)
+        if (self.newest_index is None or first > self.newest_index) and bool(np.all(step > 0)):
+            # The ordinary case, in order and new: no duplicates, no out-of-order, no set arithmetic.
+            jumped = self.newest_index is not None and first > self.newest_index + 1
+            self.gaps += int(np.count_nonzero(step > 1)) + int(jumped)
+            if horizon is not None and first <= horizon:
+                self.late += int(np.count_nonzero(index <= horizon))
+            if last - first + 1 == n and self.coverage.ends.size and int(self.coverage.ends[-1]) == first:
+                ends = self.coverage.ends.copy()
+                ends[-1] = last + 1
+                self.coverage = _IntervalSet(self.coverage.starts, ends)
+            else:
+                self.coverage = self.coverage.union(_IntervalSet.from_sorted_unique(index))
+            self.first_index = first if self.first_index is None else self.first_index
+            self.newest_index = last
+            return np.ones(n, bool)
+        _, first_seen = np.unique(index, return_index=True)
+        repeated = np.ones(n, bool)
+        repeated[first_seen] = False
+        keep = ~(repeated | self.coverage.contains(index))
+        self.duplicates += n - int(keep.sum())
+        # The newest index seen before each sample, in arrival order: older is out of order, newer by more
+        # than one is a gap (a forward jump over indices not received yet).
+        start = first - 1 if self.newest_index is None else self.newest_index
+        before = np.maximum.accumulate(np.concatenate(([start], index[:-1])))
+        self.out_of_order += int(np.count_nonzero(keep & (index < before)))
+        self.gaps += int(np.count_nonzero(keep & (index > before + 1)))
+        if horizon is not None:
+            self.late += int(np.count_nonzero(keep & (index <= horizon)))
+        accepted = np.unique(index[keep])
+        if accepted.size:
+            self.coverage = self.coverage.union(_IntervalSet.from_sorted_unique(accepted))
+            low, high = int(accepted[0]), int(accepted[-1])
+            self.first_index = low if self.first_index is None else min(self.first_index, low)
+            self.newest_index = high if self.newest_index is None else max(self.newest_index, high)
+        return keep
+
+    def merge(self, other: StreamCounters) -> None:
+        """Add another part's counts (disjoint samples of the same stream, e.g. from another host)."""
+        if self.coverage.overlaps(other.coverage):
+            raise ValueError("the parts share time indices of one stream; merged parts must hold disjoint samples")
+        for name in ("received", "duplicates", "out_of_order", "late", "gaps"):
+            setattr(self, name, getattr(self, name) + getattr(other, name))
+        firsts = [v for v in (self.first_index, other.first_index) if v is not None]
+        newests = [v for v in (self.newest_index, other.newest_index) if v is not None]
+        self.first_index = min(firsts) if firsts else None
+        self.newest_index = max(newests) if newests else None
+        self.coverage = self.coverage.union(other.coverage)
+
+    def as_dict(self) -> dict[str, int | None]:
+        """The counts, JSON-safe."""
+        return {name: getattr(self, name) for name in (*LOSS_COUNTERS, "distinct", "first_index", "newest_index")}
+
+    def to_dict(self) -> dict[str, Any]:
+        names = ("received", "duplicates", "out_of_order", "late", "gaps", "first_index", "newest_index")
+        data: dict[str, Any] = {name: getattr(self, name) for name in names}
+        data["coverage"] = [self.coverage.starts.tolist(), self.coverage.ends.tolist()]
+        return data
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> StreamCounters:
+        starts, ends = data["coverage"]
+        optional = {k: (None if data[k] is None else int(data[k])) for k in ("first_index", "newest_index")}
+        return cls(
+            **{k: int(data[k]) for k in ("received", "duplicates", "out_of_order", "late", "gaps")},
+            **optional,
+            coverage=_IntervalSet(np.asarray(starts, np.int64), np.asarray(ends, np.int64)),
+        )
+
+
+# ---------------------------------------------------------------------------------------------- stores
+
+
+class _TruthStore:
+    """Truth of one key sorted by time index, with the index of the latest change at each sample."""
+
+    def __init__(self) -> None:
+        self.index = np.zeros(0, np.int64)
+        self.value = np.zeros(0, np.float64)
+        self.changed_at = np.zeros(0, np.int64)
+        # State just before the oldest retained sample, so that pruning never forgets a change.
+        self._base: tuple[float, int] | None = None
+
+    def add(self, index: IntArray, value: FloatArray, tolerance: float) -> None:
+        if index.size == 0:
+            return
+        if self.index.size == 0 or (index[0] > self.index[-1] and bool(np.all(np.diff(index) > 0))):
+            self.index = np.concatenate((self.index, index))
+            self.value = np.concatenate((self.value, value))
+        else:
+            merged_index = np.concatenate((self.index, index))
+            merged_value = np.concatenate((self.value, value))
+            order = np.argsort(merged_index, kind="stable")
+            merged_index, merged_value = merged_index[order], merged_value[order]
+            keep = np.concatenate(([True], np.diff(merged_index) != 0))
+            self.index, self.value = merged_index[keep], merged_value[keep]
+        self._recompute(tolerance)
+
+    def _recompute(self, tolerance: float) -> None:
+        previous_value = self.value[0] if self._base is None else self._base[0]
+        previous = np.concatenate(([previous_value], self.value[:-1]))
+        marks = np.where(np.abs(self.value - previous) > tolerance, self.index, np.iinfo(np.int64).min)
+        # Nothing is known before the first truth sample ever seen: it starts a constant stretch.
+        marks[0] = max(int(marks[0]), int(self.index[0]) if self._base is None else self._base[1])
+        self.changed_at = np.maximum.accumulate(marks)
+
+    def lookup(self, index: IntArray) -> tuple[BoolArray, FloatArray, IntArray]:
+        """(found, truth, index of the latest truth change at or before it) for each time index."""
+        if self.index.size == 0:
+            return np.zeros(index.size, bool), np.zeros(index.size), np.zeros(index.size, np.int64)
+        slot = np.minimum(np.searchsorted(self.index, index), self.index.size - 1)
+        found = self.index[slot] == index
+        return found, self.value[slot], self.changed_at[slot]
+
+    @property
+    def newest(self) -> int | None:
+        return int(self.index[-1]) if self.index.size else None
+
+    def prune_before(self, index: int) -> None:
+        cut = int(np.searchsorted(self.index, index))
+        if cut > 0:
+            self._base = (float(self.value[cut - 1]), int(self.changed_at[cut - 1]))
+            self.index, self.value, self.changed_at = self.index[cut:], self.value[cut:], self.changed_at[cut:]
+
+
+class _Moments:
+    """count/mean/M2 rows addressed by an integer key (instance, or (instance, block)), growable."""
+
+    def __init__(self, columns: int) -> None:
+        self.columns = columns
+        self.row: dict[int, int] = {}
+        self.keys: list[int] = []
+        self.count = np.zeros(0, np.int64)
+        self.mean = np.zeros((0, columns))
+        self.m2 = np.zeros((0, columns))
+
+    def rows_for(self, keys: IntArray) -> IntArray:
+        new = [int(k) for k in keys.tolist() if int(k) not in self.row]
+        if new:
+            for k in new:
+                self.row[k] = len(self.keys)
+                self.keys.append(k)
+            grow = len(new)
+            self.count = np.concatenate((self.count, np.zeros(grow, np.int64)))
+            self.mean = np.concatenate((self.mean, np.zeros((grow, self.columns))))
+            self.m2 = np.concatenate((self.m2, np.zeros((grow, self.columns))))
+        return np.fromiter((self.row[int(k)] for k in keys.tolist()), np.int64, keys.size)
+
+    def combine(self, keys: IntArray, count: IntArray, mean: FloatArray, m2: FloatArray) -> None:
+        rows = self.rows_for(keys)
+        n, mu, s = _chan(self.count[rows], self.mean[rows], self.m2[rows], count, mean, m2)
+        self.count[rows], self.mean[rows], self.m2[rows] = n, mu, s
+
+    def add(self, keys: IntArray, values: FloatArray) -> None:
+        if keys.size:
+            self.combine(*grouped_moments(keys, values))
+
+    def merge(self, other: _Moments) -> None:
+        if other.keys:
+            self.combine(np.asarray(other.keys, np.int64), other.count, other.mean, other.m2)
+
+    def get(self, keys: Iterable[int]) -> tuple[IntArray, FloatArray, FloatArray]:
+        """Rows of the given keys (zeros for keys never seen)."""
+        wanted = list(keys)
+        count = np.zeros(len(wanted), np.int64)
+        mean = np.full((len(wanted), self.columns), np.nan)
+        m2 = np.zeros((len(wanted), self.columns))
+        for i, k in enumerate(wanted):
+            row = self.row.get(int(k))
+            if row is not None and self.count[row] > 0:
+                count[i], mean[i], m2[i] = self.count[row], self.mean[row], self.m2[row]
+        return count, mean, m2
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "keys": list(self.keys),
+            "count": self.count.tolist(),
+            "mean": self.mean.tolist(),
+            "m2": self.m2.tolist(),
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], columns: int) -> _Moments:
+        result = cls(columns)
+        keys = np.asarray(data["keys"], np.int64)
+        if keys.size:
+            result.combine(
+                keys,
+                np.asarray(data["count"], np.int64),
+                np.asarray(data["mean"], np.float64).reshape(-1, columns),
+                np.asarray(data["m2"], np.float64).reshape(-1, columns),
+            )
+        return result
+
+
+class _Fits:
+    """Bivariate moments (truth x, rate y) per instance, vectorised."""
+
+    FIELDS: Final = ("count", "mean_x", "mean_y", "cxx", "cyy", "cxy", "max_abs_x")
+
+    def __init__(self) -> None:
+        self.row: dict[int, int] = {}
+        self.keys: list[int] = []
+        self.data = np.zeros((0, 7))  # columns as FIELDS; count kept as float (exact below 2**53)
+
+    def _rows(self, keys: IntArray) -> IntArray:
+        new = [int(k) for k in keys.tolist() if int(k) not in self.row]
+        for k in new:
+            self.row[k] = len(self.keys)
+            self.keys.append(k)
+        if new:
+            self.data = np.concatenate((self.data, np.zeros((len(new), 7))))
+        return np.fromiter((self.row[int(k)] for k in keys.tolist()), np.int64, keys.size)
+
+    def add(self, instance: IntArray, x: FloatArray, y: FloatArray) -> None:
+        if instance.size == 0:
+            return
+        unique, inverse = np.unique(instance, return_inverse=True)
+        groups = unique.size
+        n = np.bincount(inverse, minlength=groups).astype(np.float64)
+        mx = np.bincount(inverse, weights=x, minlength=groups) / n
+        my = np.bincount(inverse, weights=y, minlength=groups) / n
+        dx, dy = x - mx[inverse], y - my[inverse]
+        part = np.stack(
+            (
+                n,
+                mx,
+                my,
+                np.bincount(inverse, weights=dx * dx, minlength=groups),
+                np.bincount(inverse, weights=dy * dy, minlength=groups),
+                np.bincount(inverse, weights=dx * dy, minlength=groups),
+                _group_max(inverse, np.abs(x), groups),
+            ),
+            axis=1,
+        )
+        self._combine(unique, part)
+
+    def _combine(self, keys: IntArray, part: FloatArray) -> None:
+        rows = self._rows(keys)
+        a = self.data[rows]
+        na, nb = a[:, 0], part[:, 0]
+        n = na + nb
+        safe = np.where(n > 0, n, 1.0)
+        dx, dy = part[:, 1] - a[:, 1], part[:, 2] - a[:, 2]
+        dx = np.where(na > 0, dx, 0.0)
+        dy = np.where(na > 0, dy, 0.0)
+        cross = na * nb / safe
+        merged = np.empty_like(a)
+        merged[:, 0] = n
+        merged[:, 1] = np.where(na > 0, a[:, 1] + dx * nb / safe, part[:, 1])
+        merged[:, 2] = np.where(na > 0, a[:, 2] + dy * nb / safe, part[:, 2])
+        merged[:, 3] = a[:, 3] + part[:, 3] + dx * dx * cross
+        merged[:, 4] = a[:, 4] + part[:, 4] + dy * dy * cross
+        merged[:, 5] = a[:, 5] + part[:, 5] + dx * dy * cross
+        merged[:, 6] = np.maximum(a[:, 6], part[:, 6])
+        self.data[rows] = merged
+
+    def merge(self, other: _Fits) -> None:
+        if other.keys:
+            self._combine(np.asarray(other.keys, np.int64), other.data)
+
+    def moments(self, instances: Iterable[int]) -> list[NDArray[Any]]:
+        """The FIELDS columns for these instances (zeros where none)."""
+        wanted = list(instances)
+        out = np.zeros((len(wanted), 7))
+        for i, k in enumerate(wanted):
+            row = self.row.get(int(k))
+            if row is not None:
+                out[i] = self.data[row]
+        return [out[:, 0].astype(np.int64), *(out[:, c] for c in range(1, 7))]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"keys": list(self.keys), "data": self.data.tolist()}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> _Fits:
+        result = cls()
+        if data["keys"]:
+            result._combine(np.asarray(data["keys"], np.int64), np.asarray(data["data"], np.float64).reshape(-1, 7))
+        return result
+
+
+class _Ensemble:
+    """(rate, error) moments across instances per time index, in blocks of :data:`_BLOCK` indices."""
+
+    def __init__(self) -> None:
+        self.blocks: dict[int, tuple[IntArray, FloatArray, FloatArray]] = {}
+
+    def add(self, index: IntArray, values: FloatArray) -> None:
+        if index.size:
+            self.combine(*grouped_moments(index, values))
+
+    def combine(self, index: IntArray, count: IntArray, mean: FloatArray, m2: FloatArray) -> None:
+        block_of = index // _BLOCK
+        for key in np.unique(block_of).tolist():
+            rows = block_of == key
+            stored = self.blocks.get(key)
+            if stored is None:
+                stored = (np.zeros(_BLOCK, np.int64), np.zeros((_BLOCK, 2)), np.zeros((_BLOCK, 2)))
+                self.blocks[key] = stored
+            offset = index[rows] - key * _BLOCK
+            n, mu, s = _chan(stored[0][offset], stored[1][offset], stored[2][offset], count[rows], mean[rows], m2[rows])
+            stored[0][offset], stored[1][offset], stored[2][offset] = n, mu, s
+
+    def merge(self, other: _Ensemble) -> None:
+        index, count, mean, m2 = other.table()
+        if index.size:
+            self.combine(index, count, mean, m2)
+
+    def table(self) -> tuple[IntArray, IntArray, FloatArray, FloatArray]:
+        """(time index, count, mean, M2) of every index with samples, sorted."""
+        if not self.blocks:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros((0, 2))
+        keys = sorted(self.blocks)
+        count = np.concatenate([self.blocks[k][0] for k in keys])
+        mean = np.concatenate([self.blocks[k][1] for k in keys])
+        m2 = np.concatenate([self.blocks[k][2] for k in keys])
+        index = (np.asarray(keys, np.int64)[:, None] * _BLOCK + np.arange(_BLOCK)).ravel()
+        filled = count > 0
+        return index[filled], count[filled], mean[filled], m2[filled]
+
+    def to_dict(self) -> dict[str, Any]:
+        index, count, mean, m2 = self.table()
+        return {"index": index.tolist(), "count": count.tolist(), "mean": mean.tolist(), "m2": m2.tolist()}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> _Ensemble:
+        result = cls()
+        index = np.asarray(data["index"], np.int64)
+        if index.size:
+            result.combine(
+                index,
+                np.asarray(data["count"], np.int64),
+                np.asarray(data["mean"], np.float64).reshape(-1, 2),
+                np.asarray(data["m2"], np.float64).reshape(-1, 2),
+            )
+        return result
+
+
+class _Channel:
+    """All statistics of one rate channel."""
+
+    def __init__(self) -> None:
+        self.ensemble = _Ensemble()
+        self.temporal = _Moments(2)  # key: instance; values (rate, error) over the steady samples
+        self.blocks = _Moments(1)  # key: instance·2³² + block; error over the steady samples
+        self.fits = _Fits()
+        self.matched: dict[int, int] = {}
+        self.unmatched: dict[int, int] = {}
+
+    def merge(self, other: _Channel) -> None:
+        self.ensemble.merge(other.ensemble)
+        self.temporal.merge(other.temporal)
+        self.blocks.merge(other.blocks)
+        self.fits.merge(other.fits)
+        for mine, theirs in ((self.matched, other.matched), (self.unmatched, other.unmatched)):
+            for k, v in theirs.items():
+                mine[k] = mine.get(k, 0) + v
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "ensemble": self.ensemble.to_dict(),
+            "temporal": self.temporal.to_dict(),
+            "blocks": self.blocks.to_dict(),
+            "fits": self.fits.to_dict(),
+            "matched": [[k, v] for k, v in sorted(self.matched.items())],
+            "unmatched": [[k, v] for k, v in sorted(self.unmatched.items())],
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> _Channel:
+        result = cls()
+        result.ensemble = _Ensemble.from_dict(data["ensemble"])
+        result.temporal = _Moments.from_dict(data["temporal"], 2)
+        result.blocks = _Moments.from_dict(data["blocks"], 1)
+        result.fits = _Fits.from_dict(data["fits"])
+        result.matched = {int(k): int(v) for k, v in data["matched"]}
+        result.unmatched = {int(k): int(v) for k, v in data["unmatched"]}
+        return result
+
+
+_BLOCK_KEY: Final = 1 << 32
+
+
+# ---------------------------------------------------------------------------------------------- accumulator
+
+
+class UqAccumulator:
+    """Online statistics of N gyro instances' rate outputs against truth, with loss counting.
+
+    Parameters
+    ----------
+    settings : UqSettings
+    origin_ns : int, optional
+        Time origin t0 [ns] (stamp of the emulator's sample 0); default: learnt from the first stamp.
+
+    Examples
+    --------
+    >>> acc = UqAccumulator(UqSettings(sample_period_ns=5_000_000))  # doctest: +SKIP
+    >>> acc.add("truth", SHARED, stamps, truth)                      # doctest: +SKIP
+    >>> acc.add("data", instances, stamps, rates)                    # doctest: +SKIP
+    >>> acc.process(final=True); acc.instance_table("data")          # doctest: +SKIP
+    """
+
+    def __init__(self, settings: UqSettings, origin_ns: int | None = None) -> None:
+        self.settings = settings
+        self._period_ns = settings.sample_period_ns
+        self.origin_ns: int | None = None
+        self._origin_index = 0
+        self._channels: dict[str, _Channel] = {c: _Channel() for c in CHANNELS}
+        self._truth: dict[int, _TruthStore] = {}
+        self._pending: dict[str, list[tuple[IntArray, IntArray, FloatArray]]] = {c: [] for c in CHANNELS}
+        self.counters: dict[tuple[str, int], StreamCounters] = {}
+        self.published_through: int | None = None
+        self.newest_index: int | None = None
+        self.metadata: dict[str, dict[str, str]] = {}
+        if origin_ns is not None:
+            self.set_origin(origin_ns)
+
+    # -- time
+
+    def set_origin(self, origin_ns: int) -> None:
+        """Fix the time origin t0 [ns]. Once set it cannot move (a run has one origin)."""
+        origin = int(origin_ns)
+        index = int(time_index_from_stamp(np.array([origin], np.int64), self._period_ns)[0])
+        if self.origin_ns is not None:
+            if index != self._origin_index:
+                raise ValueError(f"time origin {origin} ns differs from the one in use, {self.origin_ns} ns")
+            return
+        self.origin_ns = origin
+        self._origin_index = index
+
+    @property
+    def origin_index(self) -> int:
+        """Time index of the origin."""
+        return self._origin_index
+
+    @property
+    def window(self) -> tuple[int, int | None]:
+        """Steady window [start, end) in time indices."""
+        s = self.settings
+        end = None if s.steady_end is None else self._origin_index + s.samples(s.steady_end)
+        return self._origin_index + s.samples(s.steady_start), end
+
+    def time_of(self, index: ArrayLike) -> FloatArray:
+        """Time after the origin of time indices [s]."""
+        return (np.asarray(index, np.int64) - self._origin_index) * self.settings.sample_period
+
+    # -- input
+
+    def add(self, stream: str, instance: int | ArrayLike, stamps_ns: ArrayLike, values: ArrayLike) -> int:
+        """Add samples of one stream, in arrival order (any mix of instances).
+
+        Parameters
+        ----------
+        stream : {"truth", "data", "raw"}
+        instance : int or array_like of int, shape (M,)
+            Instance of each sample (``SHARED`` for a truth shared by all instances).
+        stamps_ns : array_like of int, shape (M,)
+            header.stamp [ns].
+        values : array_like of float, shape (M,)
+            Rate [rad/s].
+
+        Returns
+        -------
+        int
+            Samples accepted (M minus duplicates and non-finite values).
+        """
+        if stream not in STREAMS:
+            raise ValueError(f"stream={stream!r} is not known; use one of {STREAMS}")
+        stamps = np.asarray(stamps_ns).reshape(-1)
+        if stamps.size and not np.issubdtype(stamps.dtype, np.integer):
+            raise ValueError(f"stamps_ns has dtype {stamps.dtype}; integer nanoseconds are required")
+        stamps = stamps.astype(np.int64, copy=False)
+        vals = np.asarray(values, np.float64).reshape(-1)
+        keys = np.broadcast_to(np.asarray(instance, np.int64), stamps.shape)
+        if stamps.shape != vals.shape:
+            raise ValueError(f"stamps_ns has {stamps.size} entries and values {vals.size}; they must be equal")
+        if stamps.size == 0:
+            return 0
+        if stream != "truth" and np.any(keys < 0):
+            raise ValueError("instance indices of a rate stream must be >= 0")
+        if self.origin_ns is None:
+            self.set_origin(int(stamps.min()) - self._period_ns)
+        index = time_index_from_stamp(stamps, self._period_ns)
+        keep = np.isfinite(vals)
+        order = np.argsort(keys, kind="stable")
+        sorted_keys = keys[order]
+        bounds = np.flatnonzero(np.diff(sorted_keys)) + 1
+        for rows in np.split(order, bounds):
+            key = int(keys[rows[0]])
+            counters = self.counters.get((stream, key))
+            if counters is None:
+                counters = self.counters[(stream, key)] = StreamCounters()
+            keep[rows] &= counters.observe(index[rows], self.published_through)
+        keys, index, vals = keys[keep], index[keep], vals[keep]
+        if index.size:
+            top = int(index.max())
+            self.newest_index = top if self.newest_index is None else max(self.newest_index, top)
+        if stream == "truth":
+            order = np.argsort(keys, kind="stable")
+            for rows in np.split(order, np.flatnonzero(np.diff(keys[order])) + 1):
+                if rows.size:
+                    store = self._truth.setdefault(int(keys[rows[0]]), _TruthStore())
+                    store.add(index[rows], vals[rows], self.settings.truth_tolerance)
+        elif index.size:
+            self._pending[stream].append((keys.copy(), index, vals))
+        return int(index.size)
+
+    def add_metadata(self, name: str, values: Mapping[str, Any]) -> None:
+        """Keep key/value metadata (e.g. an instance's true parameters) for the summary."""
+        self.metadata.setdefault(name, {}).update({str(k): str(v) for k, v in values.items()})
+
+    # -- processing
+
+    def process(self, final: bool = False) -> int:
+        """Join pending rate samples with truth and accumulate them; return the number accumulated.
+
+        A rate sample whose truth has not arrived waits until the newest sample seen is
+        ``truth_retention`` later; with ``final`` every sample still waiting is counted unmatched.
+        """
+        if self.origin_ns is None:
+            return 0
+        retention = self.settings.samples(self.settings.truth_retention)
+        total = 0
+        for stream, pending in self._pending.items():
+            if not pending:
+                continue
+            keys = np.concatenate([p[0] for p in pending])
+            index = np.concatenate([p[1] for p in pending])
+            rate = np.concatenate([p[2] for p in pending])
+            pending.clear()
+            found, truth, changed = self._lookup_truth(keys, index)
+            if not found.all():
+                expired = np.full(index.size, final) | (index < (self.newest_index or 0) - retention)
+                waiting = ~found & ~expired
+                if waiting.any():
+                    pending.append((keys[waiting], index[waiting], rate[waiting]))
+                lost = ~found & expired
+                if lost.any():
+                    unmatched = self._channels[stream].unmatched
+                    lost_keys, lost_counts = np.unique(keys[lost], return_counts=True)
+                    for k, c in zip(lost_keys.tolist(), lost_counts.tolist(), strict=True):
+                        unmatched[k] = unmatched.get(k, 0) + c
+                keys, index, rate, truth, changed = keys[found], index[found], rate[found], truth[found], changed[found]
+            total += self._accumulate(stream, keys, index, rate, truth, changed)
+        if self.newest_index is not None:
+            for store in self._truth.values():
+                store.prune_before(self.newest_index - 2 * retention)
+        return total
+
+    def _lookup_truth(self, keys: IntArray, index: IntArray) -> tuple[BoolArray, FloatArray, IntArray]:
+        found = np.zeros(index.size, bool)
+        truth = np.zeros(index.size)
+        changed = np.zeros(index.size, np.int64)
+        own = [k for k in self._truth if k != SHARED]
+        if own:
+            has_own = np.isin(keys, own)
+            for k in np.unique(keys[has_own]).tolist():
+                rows = np.flatnonzero(keys == k)
+                found[rows], truth[rows], changed[rows] = self._truth[k].lookup(index[rows])
+            rest = np.flatnonzero(~has_own)
+        else:
+            rest = np.arange(index.size)
+        shared = self._truth.get(SHARED)
+        if shared is not None and rest.size:
+            found[rest], truth[rest], changed[rest] = shared.lookup(index[rest])
+        return found, truth, changed
+
+    def _accumulate(
+        self, stream: str, keys: IntArray, index: IntArray, rate: FloatArray, truth: FloatArray, changed: IntArray
+    ) -> int:
+        if index.size == 0:
+            return 0
+        channel = self._channels[stream]
+        error = rate - truth
+        pair = np.stack((rate, error), axis=1)
+        channel.ensemble.add(index, pair)
+        matched_keys, matched_counts = np.unique(keys, return_counts=True)
+        for k, c in zip(matched_keys.tolist(), matched_counts.tolist(), strict=True):
+            channel.matched[k] = channel.matched.get(k, 0) + c
+        steady = self.steady_mask(index, changed)
+        if steady.any():
+            k_s, i_s = keys[steady], index[steady]
+            channel.temporal.add(k_s, pair[steady])
+            block = (i_s - self.window[0]) // self.settings.convergence_step
+            channel.blocks.add(k_s * _BLOCK_KEY + block, error[steady][:, None])
+        # The fit uses every settled sample after the transient: steady_end bounds only the temporal
+        # statistics, so that a run can keep the thesis' constant-input window and still excite the fit.
+        fit = self.steady_mask(index, changed, use_end=False)
+        if fit.any():
+            channel.fits.add(keys[fit], truth[fit], rate[fit])
+        return int(index.size)
+
+    def steady_mask(self, index: IntArray, truth_changed_at: IntArray | None = None, use_end: bool = True) -> BoolArray:
+        """Which time indices are steady (inside the window, and settled truth if ``settle_time`` > 0).
+
+        With ``use_end`` False the window has no end: the samples of the bias/scale-factor fit.
+        """
+        start, end = self.window
+        mask = index >= start
+        if end is not None and use_end:
+            mask &= index < end
+        settle = self.settings.samples(self.settings.settle_time)
+        if settle > 0 and truth_changed_at is not None:
+            mask &= index - truth_changed_at >= settle
+        return mask
+
+    # -- publication horizon
+
+    def publishable_through(self) -> int | None:
+        """Newest time index whose ensemble row is final (``late_after`` behind the newest sample seen)."""
+        if self.newest_index is None:
+            return None
+        return self.newest_index - self.settings.samples(self.settings.late_after)
+
+    def mark_published(self, through: int) -> None:
+        """Record that ensemble rows up to ``through`` were published; later arrivals there are late."""
+        self.published_through = through if self.published_through is None else max(self.published_through, through)
+
+    # -- results
+
+    @property
+    def instances(self) -> list[int]:
+        """Instances with any rate sample."""
+        return sorted({i for (s, i) in self.counters if s != "truth"})
+
+    def channels_with_data(self) -> list[str]:
+        """Channels with matched samples."""
+        return [c for c in CHANNELS if self._channels[c].matched]
+
+    def _channel(self, channel: str) -> _Channel:
+        if channel not in CHANNELS:
+            raise ValueError(f"channel={channel!r} is not known; use one of {CHANNELS}")
+        return self._channels[channel]
+
+    def ensemble_table(
+        self, channel: str = "data", after: int | None = None, through: int | None = None
+    ) -> dict[str, NDArray[Any]]:
+        """Ensemble statistics across instances at each time index in (after, through].
+
+        Returns
+        -------
+        dict of ndarray, shape (K,) each
+            ``time_index``, ``time`` [s after the origin], ``count`` (instances), ``rate_mean``,
+            ``rate_std``, ``error_mean``, ``error_std`` [rad/s], ``error_mean_ci_low``/``_high`` (Student t),
+            ``error_std_ci_low``/``_high`` (chi-square), at ``settings.confidence``.
+        """
+        index, count, mean, m2 = self._channel(channel).ensemble.table()
+        keep = np.ones(index.size, bool)
+        if after is not None:
+            keep &= index > after
+        if through is not None:
+            keep &= index <= through
+        counts = np.repeat(count[keep][:, None], 2, axis=1)
+        moments = RunningMoments(counts, mean[keep], m2[keep])
+        level = self.settings.confidence
+        mean_low, mean_high = moments.mean_confidence_interval(level)
+        std_low, std_high = moments.std_confidence_interval(level)
+        return {
+            "time_index": index[keep],
+            "time": self.time_of(index[keep]),
+            "count": count[keep],
+            "rate_mean": moments.mean[:, _RATE],
+            "rate_std": moments.std[:, _RATE],
+            "error_mean": moments.mean[:, _ERROR],
+            "error_std": moments.std[:, _ERROR],
+            "error_mean_ci_low": mean_low[:, _ERROR],
+            "error_mean_ci_high": mean_high[:, _ERROR],
+            "error_std_ci_low": std_low[:, _ERROR],
+            "error_std_ci_high": std_high[:, _ERROR],
+        }
+
+    def instance_table(self, channel: str = "data") -> dict[str, NDArray[Any]]:
+        """Per instance: loss counters, steady-window temporal statistics and the bias/scale-factor fit.
+
+        Returns
+        -------
+        dict of ndarray, shape (N,) each, sorted by instance
+            ``instance``; the channel stream's ``received``, ``duplicates``, ``out_of_order``, ``late``,
+            ``gaps``, ``missing``, ``missing_start``, ``missing_end``, and ``truth_missing``; ``matched``,
+            ``unmatched``; ``steady_count``,
+            ``error_mean``, ``error_std``, ``error_mean_ci_low``/``_high`` (Student t; correlated samples make
+            it optimistic), ``rate_mean``, ``rate_std`` [rad/s]; ``bias`` [rad/s], ``bias_stderr``,
+            ``scale_factor`` [1], ``scale_factor_stderr``, ``residual_std``, ``excited``.
+        """
+        data = self._channel(channel)
+        instances = self.instances
+        table: dict[str, NDArray[Any]] = {"instance": np.asarray(instances, np.int64)}
+        for name in LOSS_COUNTERS:
+            table[name] = np.array(
+                [getattr(self.counters.get((channel, i), StreamCounters()), name) for i in instances], np.int64
+            )
+        edges = self.edge_missing(channel)
+        table["missing_start"] = np.array([edges.get(i, (0, 0))[0] for i in instances], np.int64)
+        table["missing_end"] = np.array([edges.get(i, (0, 0))[1] for i in instances], np.int64)
+        table["truth_missing"] = np.array([self._truth_counters(i).missing for i in instances], np.int64)
+        table["matched"] = np.array([data.matched.get(i, 0) for i in instances], np.int64)
+        table["unmatched"] = np.array([data.unmatched.get(i, 0) for i in instances], np.int64)
+        count, mean, m2 = data.temporal.get(instances)
+        moments = RunningMoments(np.repeat(count[:, None], 2, axis=1), mean, m2)
+        low, high = moments.mean_confidence_interval(self.settings.confidence)
+        table["steady_count"] = count
+        table["error_mean"] = moments.mean[:, _ERROR]
+        table["error_std"] = moments.std[:, _ERROR]
+        table["error_mean_ci_low"] = low[:, _ERROR]
+        table["error_mean_ci_high"] = high[:, _ERROR]
+        table["rate_mean"] = moments.mean[:, _RATE]
+        table["rate_std"] = moments.std[:, _RATE]
+        table.update(fit_from_moments(*data.fits.moments(instances), min_excitation=self.settings.min_excitation))
+        return table
+
+    def _truth_counters(self, instance: int) -> StreamCounters:
+        return self.counters.get(("truth", instance)) or self.counters.get(("truth", SHARED)) or StreamCounters()
+
+    def temporal_convergence_table(self, channel: str = "data") -> dict[str, NDArray[Any]]:
+        """Temporal mean and std of the error from the first n steady time points, n = step, 2·step, ...
+
+        Returns
+        -------
+        dict
+            ``n_points`` (K,) time indices spanned from the window start; ``instance`` (N,); (K, N) arrays
+            ``count``, ``error_mean``, ``error_std``, ``error_mean_half_width`` (Student t; consecutive
+            samples are correlated, so read it as a lower bound); and (K,) summaries across instances,
+            ``mean_of_means``, ``mean_of_means_half_width``, ``mean_of_stds``, ``mean_of_stds_half_width``
+            (Student t over instances).
+        """
+        blocks = self._channel(channel).blocks
+        keys = np.asarray(blocks.keys, np.int64)
+        filled = blocks.count > 0
+        instances = sorted(set((keys[filled] // _BLOCK_KEY).tolist()))
+        k = int((keys[filled] % _BLOCK_KEY).max()) + 1 if filled.any() else 0
+        step = self.settings.convergence_step
+        counts = np.zeros((k, len(instances)), np.int64)
+        means = np.full((k, len(instances)), np.nan)
+        m2 = np.zeros((k, len(instances)))
+        if k and instances:
+            c, mu, sq = blocks.get(i * _BLOCK_KEY + b for b in range(k) for i in instances)
+            c, mu, sq = c.reshape(k, -1), mu[:, 0].reshape(k, -1), sq[:, 0].reshape(k, -1)
+            # Prefix estimates by Chan merges block after block, vectorised over instances.
+            n = len(instances)
+            run_n, run_mean, run_m2 = np.zeros(n, np.int64), np.zeros(n), np.zeros(n)
+            for b in range(k):
+                run_n, run_mean, run_m2 = _chan(run_n, run_mean, run_m2, c[b], mu[b], sq[b])
+                counts[b], means[b], m2[b] = run_n, run_mean, run_m2
+        moments = RunningMoments(counts, np.where(counts > 0, means, np.nan), m2)
+        level = self.settings.confidence
+        table: dict[str, NDArray[Any]] = {
+            "n_points": (np.arange(k, dtype=np.int64) + 1) * step,
+            "instance": np.asarray(instances, np.int64),
+            "count": counts,
+            "error_mean": moments.mean,
+            "error_std": moments.std,
+            "error_mean_half_width": moments.mean_half_width(level),
+        }
+        for name, values in (("mean_of_means", moments.mean), ("mean_of_stds", moments.std)):
+            table[name], table[f"{name}_half_width"] = _across_instances(values, level)
+        return table
+
+    def path_convergence_table(self, channel: str = "data") -> dict[str, NDArray[Any]]:
+        """Ensemble statistics of the per-instance steady results over the first n instances, n = 2..N.
+
+        Returns
+        -------
+        dict of ndarray, shape (K,) each
+            ``n_paths``; of the temporal means of the error: ``mean``, ``mean_ci_low``/``_high`` (Student t),
+            ``std``, ``std_ci_low``/``_high`` (chi-square); of the temporal standard deviations of the error:
+            ``std_mean``, ``std_mean_ci_low``/``_high``.
+        """
+        table = self.instance_table(channel)
+        ok = np.isfinite(table["error_mean"]) & np.isfinite(table["error_std"])
+        means, stds = table["error_mean"][ok], table["error_std"][ok]
+        names = ("mean", "mean_ci_low", "mean_ci_high", "std", "std_ci_low", "std_ci_high", "std_mean",
+                 "std_mean_ci_low", "std_mean_ci_high")
+        if means.size < 2:
+            return {"n_paths": np.zeros(0, np.int64), **{n: np.zeros(0) for n in names}}
+        counts = np.arange(2, means.size + 1)
+        level = self.settings.confidence
+        of_means = ensemble_convergence(means, counts, level)
+        of_stds = ensemble_convergence(stds, counts, level)
+        values = (*_pair(of_means.mean, of_means.mean_interval), *_pair(of_means.std, of_means.std_interval),
+                  *_pair(of_stds.mean, of_stds.mean_interval))
+        return {"n_paths": counts.astype(np.int64), **dict(zip(names, values, strict=True))}
+
+    def convergence_points(self, channel: str = "data") -> dict[str, int | None]:
+        """Sample counts from which the estimates settle, by :func:`~gyro_uq.statistics.convergence_point`.
+
+        ``time_points_mean`` / ``time_points_std``: the instance-averaged temporal mean (absolute tolerance
+        ``convergence_tolerance``) and std (relative ``convergence_rtol``) against the number of time points;
+        ``paths_mean`` / ``paths_std``: the ensemble mean and std of the temporal means against the number
+        of sample paths (same tolerances).
+        """
+        s = self.settings
+        out: dict[str, int | None] = dict.fromkeys(("time_points_mean", "time_points_std", "paths_mean", "paths_std"))
+        temporal = self.temporal_convergence_table(channel)
+        n = temporal["n_points"]
+        if n.size and np.all(np.isfinite(temporal["mean_of_means"])):
+            out["time_points_mean"] = convergence_point(
+                temporal["mean_of_means"], temporal["mean_of_means_half_width"], 0.0,
+                counts=n, absolute_tolerance=s.convergence_tolerance,
+            )
+        if n.size and np.all(np.isfinite(temporal["mean_of_stds"])):
+            out["time_points_std"] = convergence_point(
+                temporal["mean_of_stds"], temporal["mean_of_stds_half_width"], s.convergence_rtol, counts=n
+            )
+        paths = self.path_convergence_table(channel)
+        p = paths["n_paths"]
+        if p.size:
+            out["paths_mean"] = convergence_point(
+                paths["mean"], 0.5 * (paths["mean_ci_high"] - paths["mean_ci_low"]), 0.0,
+                counts=p, absolute_tolerance=s.convergence_tolerance,
+            )
+            out["paths_std"] = convergence_point(
+                paths["std"], 0.5 * (paths["std_ci_high"] - paths["std_ci_low"]), s.convergence_rtol, counts=p
+            )
+        return out
+
+    def edge_missing(self, stream: str) -> dict[int, tuple[int, int]]:
+        """Per instance of a stream, (missing_start, missing_end) against the other instances' span."""
+        spans = {i: (c.first_index, c.newest_index) for (s, i), c in self.counters.items()
+                 if s == stream and c.first_index is not None and c.newest_index is not None}
+        if not spans:
+            return {}
+        first = min(a for a, _ in spans.values())
+        newest = max(b for _, b in spans.values())
+        return {i: (a - first, newest - b) for i, (a, b) in spans.items()}
+
+    def loss_totals(self) -> dict[str, dict[str, int]]:
+        """Per stream, the counters summed over instances (``missing_start``/``_end`` and, per channel,
+        ``matched``/``unmatched`` included)."""
+        totals: dict[str, dict[str, int]] = {}
+        for (stream, _), counters in sorted(self.counters.items()):
+            entry = totals.setdefault(stream, dict.fromkeys(LOSS_COUNTERS, 0))
+            for key in LOSS_COUNTERS:
+                entry[key] += getattr(counters, key)
+        for stream, entry in totals.items():
+            edges = self.edge_missing(stream).values()
+            entry["missing_start"] = sum(a for a, _ in edges)
+            entry["missing_end"] = sum(b for _, b in edges)
+        for name in CHANNELS:
+            if name in totals:
+                totals[name]["matched"] = sum(self._channels[name].matched.values())
+                totals[name]["unmatched"] = sum(self._channels[name].unmatched.values())
+        return totals
+
+    def lossless(self, include_end: bool = True) -> bool:
+        """True if no sample of any stream is missing, duplicated or unmatched (late ones are not lost).
+
+        ``include_end`` False leaves ``missing_end`` out: while a run goes on, instances are a few samples
+        apart at the newest end only because they arrive one after the other.
+        """
+        keys = ["missing", "duplicates", "unmatched", "missing_start"]
+        if include_end:
+            keys.append("missing_end")
+        return not any(sum(e.get(k, 0) for k in keys) for e in self.loss_totals().values())
+
+    def late_count(self) -> int:
+        """Samples that arrived after the live ensemble row of their time was published (all streams)."""
+        return sum(c.late for c in self.counters.values())
+
+    def pending_count(self) -> int:
+        """Rate samples waiting for their truth."""
+        return sum(int(p[1].size) for parts in self._pending.values() for p in parts)
+
+    # -- summary
+
+    def summary(self, include_state: bool = True) -> dict[str, Any]:
+        """Everything as a JSON-safe dict: settings, loss, tables, convergence, metadata (and state).
+
+        NaN becomes None (JSON has no NaN). With ``include_state`` the mergeable :meth:`to_dict` is under
+        ``state``, so that summaries written by several nodes can be merged later.
+        """
+        channels = {}
+        for channel in self.channels_with_data():
+            channels[channel] = {
+                "across_instances": self.across_instances(channel),
+                "convergence_points": self.convergence_points(channel),
+                "instances": json_safe(self.instance_table(channel)),
+                "ensemble": json_safe(self.ensemble_table(channel)),
+                "temporal_convergence": json_safe(self.temporal_convergence_table(channel)),
+                "path_convergence": json_safe(self.path_convergence_table(channel)),
+            }
+        start, end = self.window
+        result: dict[str, Any] = {
+            "format": _FORMAT,
+            "settings": self.settings.to_dict(),
+            "origin_ns": self.origin_ns,
+            "steady_window_s": [self.settings.steady_start, self.settings.steady_end],
+            "steady_window_index": [start, end],
+            "instances": self.instances,
+            "lossless": self.lossless(),
+            "late": self.late_count(),
+            "loss": self.loss_totals(),
+            "loss_per_instance": {f"{s}/{i}": c.as_dict() for (s, i), c in sorted(self.counters.items())},
+            "channels": channels,
+            "metadata": self.metadata,
+        }
+        if include_state:
+            result["state"] = self.to_dict()
+        return json_safe(result)
+
+    def across_instances(self, channel: str = "data") -> dict[str, float | int | None]:
+        """Mean and spread across instances of the per-instance steady results, with intervals."""
+        table = self.instance_table(channel)
+        level = self.settings.confidence
+        out: dict[str, Any] = {}
+        for name in ("error_mean", "error_std", "bias", "scale_factor"):
+            values = table[name][np.isfinite(table[name])]
+            moments = RunningMoments.from_samples(values) if values.size else RunningMoments.empty(())
+            low, high = moments.mean_confidence_interval(level)
+            std_low, std_high = moments.std_confidence_interval(level)
+            out[name] = {"count": int(values.size), "mean": float(moments.mean), "mean_ci": [float(low), float(high)],
+                         "std": float(moments.std), "std_ci": [float(std_low), float(std_high)]}
+        return json_safe(out)
+
+    # -- merging and serialisation
+
+    def to_dict(self) -> dict[str, Any]:
+        """The mergeable state (samples still waiting for truth are not included: process first)."""
+        return {
+            "format": _FORMAT,
+            "kind": "UqAccumulator",
+            "settings": self.settings.to_dict(),
+            "origin_ns": self.origin_ns,
+            "channels": {name: channel.to_dict() for name, channel in self._channels.items()},
+            "counters": [[s, i, c.to_dict()] for (s, i), c in sorted(self.counters.items())],
+            "metadata": self.metadata,
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> UqAccumulator:
+        """Inverse of :meth:`to_dict`."""
+        if data.get("kind") != "UqAccumulator" or data.get("format") != _FORMAT:
+            raise ValueError(
+                f"data has kind={data.get('kind')!r}, format={data.get('format')!r}; "
+                f"UqAccumulator.to_dict() output of format {_FORMAT} is required"
+            )
+        result = cls(UqSettings(**data["settings"]), data["origin_ns"])
+        result._channels = {name: _Channel.from_dict(channel) for name, channel in data["channels"].items()}
+        result.counters = {(str(s), int(i)): StreamCounters.from_dict(c) for s, i, c in data["counters"]}
+        result.metadata = {k: dict(v) for k, v in data["metadata"].items()}
+        newest = [c.newest_index for c in result.counters.values() if c.newest_index is not None]
+        result.newest_index = max(newest) if newest else None
+        return result
+
+    def merge(self, other: UqAccumulator) -> Self:
+        """Combine a partial result over disjoint (instance, time) samples (another node or host).
+
+        Both need equal settings and time origin, and should have been processed with ``final``.
+
+        Raises
+        ------
+        ValueError
+            If settings or origins differ, or both parts hold a sample of the same stream and time.
+        """
+        if other.settings != self.settings:
+            raise ValueError("the accumulators have different settings; only equal settings merge")
+        if other.origin_ns is None:
+            return self
+        if self.origin_ns is None:
+            self.set_origin(other.origin_ns)
+        elif other._origin_index != self._origin_index:
+            raise ValueError(f"the accumulators have different time origins ({self.origin_ns}, {other.origin_ns} ns)")
+        for key, counters in other.counters.items():
+            if key[0] != "truth" and key in self.counters and self.counters[key].coverage.overlaps(counters.coverage):
+                raise ValueError(f"both parts hold samples of {key[0]} instance {key[1]} at the same times")
+        for key, counters in other.counters.items():
+            mine = self.counters.setdefault(key, StreamCounters())
+            if key[0] == "truth" and mine.coverage.overlaps(counters.coverage):
+                # Several parts saw the same truth (every host subscribes to it): its counts are those of
+                # the most complete part, not the sum.
+                if counters.distinct > mine.distinct:
+                    self.counters[key] = StreamCounters.from_dict(counters.to_dict())
+                continue
+            mine.merge(counters)
+        for name, channel in other._channels.items():
+            self._channels[name].merge(channel)
+        for name, values in other.metadata.items():
+            self.add_metadata(name, values)
+        if other.newest_index is not None:
+            newest = other.newest_index
+            self.newest_index = newest if self.newest_index is None else max(self.newest_index, newest)
+        return self
+
+    @classmethod
+    def combined(cls, parts: Iterable[UqAccumulator]) -> UqAccumulator:
+        """A new accumulator holding the merge of ``parts`` (which are left unchanged)."""
+        items = list(parts)
+        if not items:
+            raise ValueError("parts is empty; at least one accumulator is required")
+        result = cls.from_dict(items[0].to_dict())
+        for part in items[1:]:
+            result.merge(part)
+        return result
+
+
+# ---------------------------------------------------------------------------------------------- helpers
+
+
+def _group_max(inverse: IntArray, values: FloatArray, groups: int) -> FloatArray:
+    out = np.zeros(groups)
+    np.maximum.at(out, inverse, values)
+    return out
+
+
+def _pair(centre: FloatArray, interval: tuple[FloatArray, FloatArray]) -> tuple[FloatArray, FloatArray, FloatArray]:
+    return centre, interval[0], interval[1]
+
+
+def _across_instances(values: FloatArray, confidence: float) -> tuple[FloatArray, FloatArray]:
+    """Row-wise mean over the finite entries of (K, N) values and its Student-t half-width."""
+    finite = np.isfinite(values)
+    counts = finite.sum(axis=1)
+    filled = np.where(finite, values, 0.0)
+    mean = np.divide(filled.sum(axis=1), counts, out=np.full(values.shape[0], np.nan), where=counts > 0)
+    deviation = np.where(finite, values - mean[:, None], 0.0)
+    moments = RunningMoments(counts, mean, np.einsum("kn,kn->k", deviation, deviation))
+    return moments.mean, moments.mean_half_width(confidence)
+
+
+def json_safe(value: Any) -> Any:
+    """Arrays to lists, numpy scalars to Python, NaN/inf to None, recursively (strict JSON)."""
+    if isinstance(value, Mapping):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, np.ndarray):
+        return json_safe(value.tolist())
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    if isinstance(value, np.generic):
+        return json_safe(value.item())
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value

@@ -1,0 +1,53 @@
+"""The main job end to end: ``./scripts/demo`` with 3 instances for 3 s, as a user runs it (short)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+from rosbags.highlevel import AnyReader
+
+pytestmark = pytest.mark.dds
+
+ROOT = Path(__file__).resolve().parents[1]
+PLOTS = ("time_response", "rates", "ensemble", "convergence_time_points", "convergence_paths", "bias_scale_factor",
+         "allan")  # fmt: skip
+
+
+def test_scripts_demo_runs_the_whole_pipeline_and_says_where_the_results_are(tmp_path: Path) -> None:
+    out = tmp_path / "demo"
+    env = dict(os.environ)
+    # This session's DDS domain (tests/conftest.py) instead of the demo's default; the venv is the tests' own.
+    env["GYRO_DEMO_DOMAIN_ID"] = os.environ["ROS_DOMAIN_ID"]
+    env["GYRO_DEMO_SKIP_SETUP"] = "1"
+    run = subprocess.run([str(ROOT / "scripts" / "demo"), "--instances", "3", "--duration", "3", "--out", str(out)],
+                         env=env, capture_output=True, text=True, timeout=170)  # fmt: skip
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "Traceback" not in run.stderr
+    assert "model time" in run.stderr  # the progress bar
+    assert "complete, nothing lost: yes" in run.stdout, run.stdout
+    for line in ("bag (rosbag2 MCAP):", "UQ summary:", "analysis report:", "plots:"):
+        assert line in run.stdout
+    assert str(out / "analysis" / "analysis.md") in run.stdout
+
+    summary = json.loads((out / "uq_summary.json").read_text())
+    assert summary["lossless"] and summary["instances"] == [0, 1, 2]
+    assert summary["loss"]["data"]["received"] == 3 * summary["loss"]["truth"]["received"]
+    for name in PLOTS:
+        assert (out / "analysis" / f"{name}.png").stat().st_size > 10_000, name
+    report = (out / "analysis" / "analysis.md").read_text()
+    assert "| data | 3 |" in report  # online vs offline compared for all 3 instances
+    with AnyReader([out / "bag"]) as reader:
+        topics = {c.topic for c in reader.connections}
+    assert {"/gyro_000/imu/data", "/gyro_002/truth/angular_velocity", "/diagnostics", "/gyro_uq/data/ensemble"} <= (
+        topics
+    )
+    analysis = json.loads((out / "analysis" / "analysis.json").read_text())
+    # The node's live statistics equal those recomputed from the bag (up to rounding).
+    for channel in ("data", "raw"):
+        differences = analysis["online_vs_offline"][channel]
+        assert differences["instances.compared"] == 3 and differences["instances.only_one_side"] == 0
+        assert max(v for k, v in differences.items() if not k.endswith(("compared", "only_one_side"))) < 1e-9

@@ -1,0 +1,292 @@
+"""The UQ node's engine without DDS: statistics equal numpy's, parts merge exactly, loss is counted exactly."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import Vector3Stamped
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import Imu
+
+from gyro_uq.cdr import extract_stamped_z
+from gyro_uq.statistics import ensemble_convergence, fit_bias_scale_factor
+from gyro_uq.uq_accumulator import SHARED, BivariateMoments, UqAccumulator, UqSettings
+
+P = 5_000_000  # ns, 200 Hz
+T0 = 1_750_000_000_000_000_000 + 1234  # a stamp off the global grid, as the emulator's anchor is
+N, T = 12, 1600
+LEVEL_CHANGE = 800  # time index at which the truth steps
+
+
+def make_run(seed: int = 3) -> dict[str, np.ndarray]:
+    """A staircase truth and N instances with bias, scale-factor error and white noise."""
+    rng = np.random.default_rng(seed)
+    k = np.arange(1, T + 1)
+    truth = np.where(k < LEVEL_CHANGE, 2 * np.pi, -np.pi)
+    bias = rng.normal(0.0, 0.01, N)
+    scale = 1.0 + rng.normal(0.0, 0.02, N)
+    rate = bias[:, None] + scale[:, None] * truth[None, :] + rng.normal(0.0, 0.01, (N, T))
+    return {"k": k, "stamps": T0 + k * P, "truth": truth, "rate": rate, "bias": bias, "scale": scale}
+
+
+SETTINGS = UqSettings(P, steady_start=0.1, steady_end=3.0, settle_time=0.1, convergence_step=100)
+
+
+def feed(acc: UqAccumulator, run: dict[str, np.ndarray], instances: range = range(N), times: slice = slice(None),
+         chunk: int = 137, rng: np.random.Generator | None = None) -> None:  # fmt: skip
+    """Truth and rates in chunks, instances interleaved, optionally shuffled within each chunk.
+
+    A part that starts mid-run is given the truth from the start (the settle criterion looks back).
+    """
+    if times.start:
+        acc.add("truth", SHARED, run["stamps"][: times.start], run["truth"][: times.start])
+    stamps, truth, rate = run["stamps"][times], run["truth"][times], run["rate"][:, times]
+    for start in range(0, stamps.size, chunk):
+        part = slice(start, start + chunk)
+        acc.add("truth", SHARED, stamps[part], truth[part])
+        keys = np.repeat(np.asarray(list(instances)), stamps[part].size)
+        s = np.tile(stamps[part], len(instances))
+        v = rate[list(instances), part].ravel()
+        if rng is not None:
+            order = rng.permutation(s.size)
+            keys, s, v = keys[order], s[order], v[order]
+        acc.add("data", keys, s, v)
+        acc.process()
+    acc.process(final=True)
+
+
+def steady_reference(run: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Masks of the temporal window and of the fit, from the definitions in the module docstring."""
+    k = run["k"]
+    origin = 0  # index of the origin relative to k (T0 is the origin, sample k at T0 + k·P)
+    t = (k - origin) * 0.005
+    changed_at = np.where(k >= LEVEL_CHANGE, LEVEL_CHANGE, 1)
+    settled = k - changed_at >= 20
+    return (t >= 0.1 - 1e-12) & (t < 3.0 - 1e-12) & settled, (t >= 0.1 - 1e-12) & settled
+
+
+def test_statistics_equal_numpy_whatever_the_arrival_order() -> None:
+    run = make_run()
+    acc = UqAccumulator(SETTINGS, origin_ns=T0)
+    feed(acc, run, rng=np.random.default_rng(0))
+    error = run["rate"] - run["truth"]
+
+    ensemble = acc.ensemble_table()
+    assert ensemble["time_index"].size == T and np.all(ensemble["count"] == N)
+    np.testing.assert_allclose(ensemble["time"], run["k"] * 0.005, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ensemble["rate_mean"], run["rate"].mean(axis=0), rtol=1e-13)
+    np.testing.assert_allclose(ensemble["error_std"], error.std(axis=0, ddof=1), rtol=1e-10)
+
+    window, fit_mask = steady_reference(run)
+    table = acc.instance_table()
+    assert np.all(table["steady_count"] == window.sum())
+    np.testing.assert_allclose(table["error_mean"], error[:, window].mean(axis=1), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(table["error_std"], error[:, window].std(axis=1, ddof=1), rtol=1e-11)
+    reference = fit_bias_scale_factor(run["truth"][fit_mask], run["rate"][:, fit_mask])
+    np.testing.assert_allclose(table["bias"], reference.bias, rtol=1e-9, atol=1e-13)
+    np.testing.assert_allclose(table["scale_factor"], reference.scale_factor, rtol=1e-12)
+    np.testing.assert_allclose(table["scale_factor_stderr"], reference.scale_factor_stderr, rtol=1e-9)
+    np.testing.assert_allclose(table["bias_stderr"], reference.bias_stderr, rtol=1e-9)
+    # The fit recovers the simulated errors within a few standard errors.
+    assert np.all(np.abs(table["scale_factor"] - run["scale"]) < 5 * table["scale_factor_stderr"])
+    assert acc.lossless()
+
+
+def test_convergence_tables_are_prefix_statistics() -> None:
+    run = make_run()
+    acc = UqAccumulator(SETTINGS, origin_ns=T0)
+    feed(acc, run)
+    error = run["rate"] - run["truth"]
+    window, _ = steady_reference(run)
+    start = 20  # first index of the window: t = 0.1 s
+    temporal = acc.temporal_convergence_table()
+    for row, n in enumerate(temporal["n_points"].tolist()):
+        inside = window & (run["k"] < start + n)
+        np.testing.assert_allclose(temporal["error_mean"][row], error[:, inside].mean(axis=1), rtol=1e-11, atol=1e-15)
+        np.testing.assert_allclose(temporal["error_std"][row], error[:, inside].std(axis=1, ddof=1), rtol=1e-10)
+    np.testing.assert_allclose(temporal["mean_of_means"], np.nanmean(temporal["error_mean"], axis=1), rtol=1e-12)
+
+    paths = acc.path_convergence_table()
+    means = error[:, window].mean(axis=1)
+    expected = ensemble_convergence(means, range(2, N + 1))
+    np.testing.assert_array_equal(paths["n_paths"], np.arange(2, N + 1))
+    np.testing.assert_allclose(paths["mean"], expected.mean, rtol=1e-10)
+    np.testing.assert_allclose(paths["std"], expected.std, rtol=1e-9)
+    np.testing.assert_allclose(paths["mean_ci_low"], expected.mean_interval[0], rtol=1e-9)
+
+
+def test_partial_results_over_instances_and_time_merge_exactly_also_through_json() -> None:
+    run = make_run()
+    single = UqAccumulator(SETTINGS, origin_ns=T0)
+    feed(single, run)
+    # Host A: instances 0-5 for the whole run; host B: instances 6-11, first half; host C: same, second half.
+    parts = [UqAccumulator(SETTINGS, origin_ns=T0) for _ in range(3)]
+    feed(parts[0], run, instances=range(0, 6))
+    feed(parts[1], run, instances=range(6, N), times=slice(0, 700))
+    feed(parts[2], run, instances=range(6, N), times=slice(700, None))
+    shipped = [UqAccumulator.from_dict(json.loads(json.dumps(p.to_dict()))) for p in parts]
+    merged = UqAccumulator.combined(shipped)
+    for name in ("error_mean", "error_std", "bias", "scale_factor", "steady_count", "received", "missing"):
+        np.testing.assert_allclose(merged.instance_table()[name], single.instance_table()[name], rtol=1e-12)
+    for name in ("count", "rate_mean", "error_std"):
+        np.testing.assert_allclose(merged.ensemble_table()[name], single.ensemble_table()[name], rtol=1e-12)
+    np.testing.assert_allclose(
+        merged.temporal_convergence_table()["error_std"], single.temporal_convergence_table()["error_std"], rtol=1e-11
+    )
+    assert merged.lossless()
+    with pytest.raises(ValueError, match="same times"):
+        UqAccumulator.combined([parts[0], shipped[0]])
+    other = UqAccumulator(UqSettings(P, steady_start=0.2), origin_ns=T0)
+    with pytest.raises(ValueError, match="different settings"):
+        merged.merge(other)
+
+
+def test_loss_is_counted_exactly() -> None:
+    run = make_run()
+    acc = UqAccumulator(UqSettings(P, late_after=0.5), origin_ns=T0)
+    stamps, truth, rate = run["stamps"], run["truth"], run["rate"]
+    acc.add("truth", SHARED, stamps[:1000], truth[:1000])  # truth stops at index 1000
+    # Instance 0: perfect. Instance 1: samples 100-109 lost, 300 twice, 500/501 swapped.
+    # Instance 2: starts at sample 50 (joined late) and ends at 1400.
+    acc.add("data", 0, stamps, rate[0])
+    order = [i for i in range(T) if not 100 <= i < 110]
+    order.insert(order.index(300), 300)
+    a, b = order.index(500), order.index(501)
+    order[a], order[b] = order[b], order[a]
+    acc.add("data", 1, stamps[order], rate[1, order])
+    acc.add("data", 2, stamps[50:1400], rate[2, 50:1400])
+    acc.process()
+    acc.mark_published(acc.publishable_through())
+    horizon = acc.published_through
+    acc.add("data", 2, stamps[1400:1410], rate[2, 1400:1410])  # behind the published horizon: late
+    acc.process(final=True)
+    table = acc.instance_table()
+    assert table["missing"].tolist() == [0, 10, 0]
+    # Two forward jumps: over the lost block, and over 500 when 501 came first (500 then arrived late).
+    assert table["gaps"].tolist() == [0, 2, 0]
+    assert table["duplicates"].tolist() == [0, 1, 0]
+    assert table["out_of_order"].tolist() == [0, 1, 0]
+    assert table["missing_start"].tolist() == [0, 0, 50]
+    assert table["missing_end"].tolist() == [0, 0, T - 1410]
+    assert horizon is not None and table["late"].tolist() == [0, 0, 10]
+    # Rate samples after the truth stopped never find their truth.
+    assert table["unmatched"].tolist() == [T - 1000, T - 1000, 1410 - 1000]
+    totals = acc.loss_totals()["data"]
+    assert totals["received"] == T + (T - 10 + 1) + 1360 and totals["missing"] == 10
+    assert not acc.lossless()
+
+
+def test_late_rate_samples_wait_for_their_truth() -> None:
+    run = make_run()
+    acc = UqAccumulator(UqSettings(P, truth_retention=2.0), origin_ns=T0)
+    acc.add("data", 0, run["stamps"][:400], run["rate"][0, :400])
+    acc.process()  # nothing matched yet, nothing expired (newest seen is these same samples)
+    assert acc.pending_count() == 400
+    acc.add("truth", SHARED, run["stamps"][:400], run["truth"][:400])
+    acc.process(final=True)
+    assert acc.instance_table()["matched"].tolist() == [400] and acc.pending_count() == 0
+
+
+def test_origin_is_learnt_from_the_first_stamp_and_steady_window_follows() -> None:
+    run = make_run()
+    acc = UqAccumulator(UqSettings(P, steady_start=0.5))
+    acc.add("truth", SHARED, run["stamps"], run["truth"])
+    acc.add("data", 0, run["stamps"], run["rate"][0])
+    acc.process(final=True)
+    assert acc.origin_ns == T0  # first stamp is sample 1, one period after the origin
+    assert acc.instance_table()["steady_count"].tolist() == [T - 100 + 1]
+    with pytest.raises(ValueError, match="differs"):
+        acc.set_origin(T0 + 3 * P)
+
+
+def test_bivariate_moments_merge_equals_one_batch() -> None:
+    rng = np.random.default_rng(5)
+    x, y = rng.normal(3.0, 1.0, 1000), rng.normal(-2.0, 0.5, 1000)
+    parts = BivariateMoments()
+    for chunk in np.array_split(np.arange(1000), 7):
+        parts.merge(BivariateMoments.from_samples(x[chunk], y[chunk]))
+    whole = BivariateMoments.from_samples(x, y)
+    for name in ("mean_x", "mean_y", "cxx", "cyy", "cxy", "max_abs_x"):
+        assert getattr(parts, name) == pytest.approx(getattr(whole, name), rel=1e-12)
+    fit = parts.fit()
+    reference = fit_bias_scale_factor(x, y)
+    assert fit["scale_factor"] == pytest.approx(float(reference.scale_factor), rel=1e-10)
+    assert fit["bias"] == pytest.approx(float(reference.bias), rel=1e-10)
+
+
+def test_settings_are_validated_with_clear_messages() -> None:
+    with pytest.raises(ValueError, match="sample_period_ns"):
+        UqSettings(0)
+    with pytest.raises(ValueError, match="steady_end"):
+        UqSettings(P, steady_start=1.0, steady_end=0.5)
+    with pytest.raises(ValueError, match="confidence"):
+        UqSettings(P, confidence=1.0)
+    acc = UqAccumulator(UqSettings(P))
+    with pytest.raises(ValueError, match="stream"):
+        acc.add("gyro", 0, [T0], [0.0])
+    with pytest.raises(ValueError, match="integer nanoseconds"):
+        acc.add("data", 0, [1.5], [0.0])
+
+
+def test_cdr_fast_path_equals_deserialisation_for_any_frame_id() -> None:
+    imu, vector, expected = [], [], []
+    for i, frame in enumerate(["imu_link", "", "a", "abcdefg", "x" * 8, "gyro_000_link_with_a_long_name"] * 3):
+        msg = Imu()
+        msg.header.frame_id = frame
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 1_750_000_000 + i, 7 * i
+        msg.angular_velocity.z = 0.25 * i - 1.0
+        msg.angular_velocity_covariance[8] = 1e-6
+        imu.append(serialize_message(msg))
+        v = Vector3Stamped()
+        v.header = msg.header
+        v.vector.z = -0.5 * i
+        vector.append(serialize_message(v))
+        expected.append(((1_750_000_000 + i) * 10**9 + 7 * i, 0.25 * i - 1.0, -0.5 * i))
+    stamps, rates = extract_stamped_z(imu, "imu")
+    assert stamps.tolist() == [e[0] for e in expected] and rates.tolist() == [e[1] for e in expected]
+    stamps, values = extract_stamped_z(vector, "vector3_stamped")
+    assert stamps.tolist() == [e[0] for e in expected] and values.tolist() == [e[2] for e in expected]
+    assert extract_stamped_z([], "imu")[0].size == 0
+
+
+def test_merge_cli_combines_node_summaries_into_the_single_node_result(tmp_path: Path) -> None:
+    from gyro_uq.merge import main as merge_main
+
+    run = make_run()
+    single = UqAccumulator(SETTINGS, origin_ns=T0)
+    feed(single, run)
+    files = []
+    for k, instances in enumerate((range(0, 5), range(5, N))):
+        part = UqAccumulator(SETTINGS, origin_ns=T0)
+        feed(part, run, instances=instances)
+        path = tmp_path / f"part{k}.json"
+        path.write_text(json.dumps(part.summary()))
+        files.append(str(path))
+    assert merge_main([*files, "-o", str(tmp_path / "merged")]) == 0
+    merged = json.loads((tmp_path / "merged" / "uq_summary.json").read_text())
+    expected = single.summary()
+    for name in ("error_mean", "error_std", "bias", "scale_factor"):
+        np.testing.assert_allclose(merged["channels"]["data"]["instances"][name],
+                                   expected["channels"]["data"]["instances"][name], rtol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(merged["channels"]["data"]["path_convergence"]["std"],
+                               expected["channels"]["data"]["path_convergence"]["std"], rtol=1e-10)  # fmt: skip
+    assert "(merged)" in (tmp_path / "merged" / "uq_summary.md").read_text()
+
+
+def test_late_samples_are_reported_but_are_not_loss() -> None:
+    run = make_run()
+    acc = UqAccumulator(UqSettings(P, late_after=0.5), origin_ns=T0)
+    acc.add("truth", SHARED, run["stamps"][:1000], run["truth"][:1000])
+    acc.add("data", 0, run["stamps"][:1000], run["rate"][0, :1000])
+    acc.add("data", 1, run["stamps"][:600], run["rate"][1, :600])
+    acc.process()
+    acc.mark_published(acc.publishable_through())  # rows up to index 900 are out
+    acc.add("data", 1, run["stamps"][600:1000], run["rate"][1, 600:1000])  # 300 of them behind the horizon
+    acc.process(final=True)
+    assert acc.instance_table()["late"].tolist() == [0, 300]
+    assert acc.late_count() == 300 and acc.lossless()
+    summary = acc.summary(include_state=False)
+    assert summary["late"] == 300 and summary["lossless"] is True
