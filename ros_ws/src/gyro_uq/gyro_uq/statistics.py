@@ -524,6 +524,19 @@ class EnsembleResult:
         return self.moments.std
 
 
+
+def _require_compatible(accumulator: object, other: object, settings: tuple[str, ...]) -> None:
+    """Refuse to merge accumulators of another type or with other settings (the result would be wrong)."""
+    kind = type(accumulator).__name__
+    if not isinstance(other, type(accumulator)):
+        raise ValueError(f"other is a {type(other).__name__}; a {kind} is required")
+    for name in settings:
+        if getattr(other, name) != getattr(accumulator, name):
+            raise ValueError(
+                f"other has {name}={getattr(other, name)!r}; it must equal this accumulator's "
+                f"{getattr(accumulator, name)!r}"
+            )
+
 class EnsembleAccumulator:
     """Statistics across Monte Carlo instances at each sample time, fed sample by sample or in chunks.
 
@@ -633,14 +646,7 @@ class EnsembleAccumulator:
 
     def merge(self, other: EnsembleAccumulator) -> Self:
         """Combine another accumulator holding disjoint (instance, index) samples into this one."""
-        if not isinstance(other, EnsembleAccumulator):
-            raise ValueError(f"other is a {type(other).__name__}; an EnsembleAccumulator is required")
-        for name in ("sample_period", "value_shape", "block_size"):
-            if getattr(other, name) != getattr(self, name):
-                raise ValueError(
-                    f"other has {name}={getattr(other, name)!r}; it must equal this accumulator's "
-                    f"{getattr(self, name)!r}"
-                )
+        _require_compatible(self, other, ("sample_period", "value_shape", "block_size"))
         _merge_coverage(self._coverage, other._coverage, self.on_duplicate)
         for key, block in other._blocks.items():
             if key in self._blocks:
@@ -846,14 +852,7 @@ class TemporalAccumulator:
 
     def merge(self, other: TemporalAccumulator) -> Self:
         """Combine another accumulator with the same window and disjoint (instance, index) samples."""
-        if not isinstance(other, TemporalAccumulator):
-            raise ValueError(f"other is a {type(other).__name__}; a TemporalAccumulator is required")
-        for name in ("window_start", "window_end", "value_shape"):
-            if getattr(other, name) != getattr(self, name):
-                raise ValueError(
-                    f"other has {name}={getattr(other, name)!r}; it must equal this accumulator's "
-                    f"{getattr(self, name)!r}"
-                )
+        _require_compatible(self, other, ("window_start", "window_end", "value_shape"))
         _merge_coverage(self._coverage, other._coverage, self.on_duplicate)
         for instance, moments in other._moments.items():
             if instance in self._moments:
