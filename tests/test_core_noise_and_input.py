@@ -194,6 +194,12 @@ def test_bad_rate_inputs_and_options_are_refused() -> None:
         profile_from_mapping("ramp")
     with pytest.raises(ValueError, match="increase strictly"):
         SampledRate(np.array([0.0, 1.0, 1.0]), np.zeros(3))
+    with pytest.raises(ValueError, match=r"decimation=2\.5 is not a whole number"):
+        GyroSimulator(population, output_rate=200.0, decimation=2.5)
+    with pytest.raises(ValueError, match="samples=0"):
+        sim.advance(0, ConstantRate(0.0))
+    with pytest.raises(ValueError, match=r"count=2\.5 is not a whole number"):
+        Population.draw("mass_spring", 2.5)
     with pytest.raises(ValueError, match="model='gyro'"):
         Population.draw("gyro", 1)
 

@@ -236,3 +236,23 @@ def test_raw_rate_shows_uncalibrated_scale_factor_error() -> None:
     expected = sense_amplitude(TWO_PI, wy) / nominal_per_rate
     np.testing.assert_allclose(raw, expected, rtol=1e-3)
     assert raw[1] / TWO_PI < 0.9  # a 0.03 % mismatch costs more than 10 % of scale factor uncalibrated
+
+
+def test_kernel_rate_estimates_equal_the_documented_demodulation_formulas() -> None:
+    """The kernel inlines raw_rate, calibrated_rate and quadrature_rate; they must stay the same formulas."""
+    from gyro_sim.core.demodulation import calibrated_rate, quadrature_rate, raw_rate
+
+    ring = {"mass_mismatch": np.array([1e-4, 1e-3]), "principal_axis_angle": np.array([0.0, 0.3])}
+    sim = simulator("ring", ring)
+    out = sim.advance(200, SinusoidalRate(amplitude=2.0, frequency=3.0))
+    sf = sim.ratio_scale_factor[:, None]
+    np.testing.assert_allclose(out.raw_rate, raw_rate(out.sense_phasor, sim.nominal_scale_factor), rtol=1e-12)
+    np.testing.assert_allclose(
+        out.rate,
+        calibrated_rate(out.sense_filtered, out.drive_filtered, sf, sim.ratio_at_rest[:, None]),
+        rtol=1e-9,
+        atol=1e-12,
+    )
+    np.testing.assert_allclose(
+        out.quadrature, quadrature_rate(out.sense_filtered, out.drive_filtered, sf), rtol=1e-9, atol=1e-12
+    )

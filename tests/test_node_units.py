@@ -23,7 +23,7 @@ from gyro_sim.core import (
     Population,
     Uncertainty,
 )
-from gyro_sim.core.demodulation import rate_noise_variance
+from gyro_sim.core.demodulation import moving_average_gain, rate_noise_variance
 from gyro_sim.core.rate_profiles import ConstantRate, StepRate, ThesisRamp
 from gyro_sim.emulator import GyroEmulator
 from gyro_sim.messages import ImuBatchEncoder, TruthEncoder, imu_message, parameters_of, true_parameters_status
@@ -34,7 +34,7 @@ from gyro_sim.node_parameters import (
     markdown_table,
     parameter_values,
 )
-from gyro_sim.noise_model import RateNoiseModel, moving_average_gain
+from gyro_sim.noise_model import RateNoiseModel
 from gyro_sim.rate_input import ProfileRateSource, TimestampedRateBuffer
 from gyro_sim.realtime import RealTimeStats, SampleClock
 

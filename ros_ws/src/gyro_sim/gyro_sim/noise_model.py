@@ -1,47 +1,21 @@
 """Variance of the two published rates due to the white rate noise: the Imu angular_velocity_covariance.
 
-The rate noise σ2·ζ(t) of thesis eq. 2.10 (density σ2 [(rad/s)/√Hz]) reaches each output through a linear
-response H(f) — the resonator's envelope, the step hold and the integrate-and-dump, and for ``imu/data``
-the demodulator low-pass — given by :func:`gyro_sim.core.demodulation.rate_response`. The output variance
-is σ2²·2∫|H(f)|²df over the step's Nyquist band, linear in σ2², so the integral is computed once per
-instance at σ2 = 1 and scaled.
-
-- ``imu/data`` (demodulated): exactly :func:`gyro_sim.core.demodulation.rate_noise_variance` with the
-  demodulator bandwidth (the sample is the low-pass output at the sample instant). The unfiltered
-  response is computed once and the low-pass applied to it, which gives the same integral (checked in
-  the tests) at half the cost.
-- ``imu/data_raw``: the raw rate is the magnitude of the mean sense phasor over the output period over
-  the nominal scale factor. Its response is the core's unfiltered response (bandwidth None, normalised to
-  the instance's own calibrated scale factor) times the raw channel's gain g = |SF_instance|/|SF_nominal|
-  (its uncalibrated scale-factor error) times the moving average over the ``decimation`` steps of the
-  output period, |(1/D)·Σ_m exp(−i2πf·m·h)|². Leaving the average out overstates the raw noise (by 30 %
-  in standard deviation for the ring at decimation 5), leaving g out by 1/g (27 % at ϑ = 3.9e-4). This is
-  the small-signal variance for rates well above the quadrature: a raw channel dominated by quadrature is
-  not linear in the rate.
-
-Instances with identical parameters share one computation. Only the white-noise part: bias and drift are
-deterministic per instance and not in the covariance.
+Both variances are :func:`gyro_sim.core.demodulation.rate_noise_variance` (``imu/data`` with the
+demodulator bandwidth, ``imu/data_raw`` with the output period's moving average and the raw channel's
+uncalibrated gain); they are linear in σ2², so they are computed once per distinct instance at σ2 = 1
+and scaled. Only the white-noise part: bias and drift are deterministic per instance and not in the
+covariance.
 """
 
 from __future__ import annotations
 
 import numpy as np
-import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
-from gyro_sim.core.demodulation import lowpass_section, rate_response
+from gyro_sim.core.demodulation import rate_noise_variance
 from gyro_sim.core.resonators import GyroStateSpace
 
-__all__ = ["RateNoiseModel", "moving_average_gain"]
-
-POINTS = 4096  # frequency points over the step's Nyquist band, as the core's rate_noise_variance
-
-
-def moving_average_gain(frequency: ArrayLike, step: float, decimation: int) -> NDArray[np.float64]:
-    """|(1/D)·Σ_m exp(−i2πf·m·h)|² = (sin(D·x)/(D·sin x))² with x = π·f·h, for f up to 1/(2h)."""
-    x = np.pi * np.asarray(frequency, dtype=np.float64) * step
-    safe = np.where(x == 0.0, 1.0, np.sin(x))
-    return np.where(x == 0.0, 1.0, np.sin(decimation * x) / (decimation * safe)) ** 2
+__all__ = ["RateNoiseModel"]
 
 
 class RateNoiseModel:
@@ -71,16 +45,16 @@ class RateNoiseModel:
     def __init__(
         self, ss: GyroStateSpace, step: float, decimation: int, bandwidth: float, nominal_scale_factor: complex
     ) -> None:
+        # Instances with identical parameters share one computation (a batch is often a few designs).
         table = np.stack([ss.parameters[name] for name in sorted(ss.parameters)], axis=1)
         unique, inverse = np.unique(table, axis=0, return_inverse=True)
         first = np.array([np.flatnonzero(inverse.ravel() == k)[0] for k in range(unique.shape[0])])
         distinct = ss.select(first)
-        f = np.linspace(0.0, 0.5 / step, POINTS)
-        unfiltered = np.abs(rate_response(distinct, f, step, None)) ** 2
-        _, lowpass = scipy.signal.sosfreqz(lowpass_section(bandwidth, step)[None, :], worN=f, fs=1.0 / step)
-        demodulated = 2.0 * np.trapezoid(unfiltered * np.abs(lowpass) ** 2, f, axis=-1)
+        demodulated = rate_noise_variance(distinct, 1.0, step, bandwidth)
+        raw = rate_noise_variance(
+            distinct, 1.0, step, None, decimation=decimation, nominal_scale_factor=nominal_scale_factor
+        )
         raw_gain = np.abs(distinct.sense_scale_factor()) / abs(nominal_scale_factor)
-        raw = raw_gain**2 * 2.0 * np.trapezoid(unfiltered * moving_average_gain(f, step, decimation), f, axis=-1)
         self.unit_demodulated: NDArray[np.float64] = demodulated[inverse.ravel()]
         self.unit_raw: NDArray[np.float64] = raw[inverse.ravel()]
         self.raw_gain: NDArray[np.float64] = raw_gain[inverse.ravel()]

@@ -28,6 +28,7 @@ __all__ = [
     "PeakEnvelope",
     "calibrated_rate",
     "lowpass_section",
+    "moving_average_gain",
     "peak_pick",
     "quadrature_rate",
     "rate_response",
@@ -119,18 +120,42 @@ def rate_response(
     return mechanical * (hold * dump * lowpass)[None, :]
 
 
+def moving_average_gain(frequency: ArrayLike, step: float, decimation: int) -> NDArray[np.float64]:
+    """|(1/D)·Σ_m exp(−i2πf·m·h)|² = (sin(D·x)/(D·sin x))² with x = π·f·h: the raw channel's average."""
+    x = np.pi * np.asarray(frequency, dtype=np.float64) * step
+    safe = np.where(x == 0.0, 1.0, np.sin(x))
+    return np.where(x == 0.0, 1.0, np.sin(decimation * x) / (decimation * safe)) ** 2
+
+
 def rate_noise_variance(
-    ss: GyroStateSpace, noise_density: ArrayLike, step: float, bandwidth: float | None, points: int = 4096
+    ss: GyroStateSpace,
+    noise_density: ArrayLike,
+    step: float,
+    bandwidth: float | None,
+    *,
+    decimation: int = 1,
+    nominal_scale_factor: complex | None = None,
+    points: int = 4096,
 ) -> NDArray[np.float64]:
-    """Variance of the rate output due to white rate noise of density σ2 [(rad/s)/√Hz], shape (N,).
+    """Variance of a rate output due to white rate noise of density σ2 [(rad/s)/√Hz], shape (N,).
 
     The held noise is a white sequence of variance σ2²/h, i.e. a flat two-sided density σ2² up to the
-    step's Nyquist frequency; the output variance is σ2²·∫|H(f)|² df over that band, with H from
+    step's Nyquist frequency; the output variance is σ2²·2∫|H(f)|² df over that band, with H from
     :func:`rate_response`. Used for the Imu ``angular_velocity_covariance``.
+
+    - calibrated rate (``bandwidth`` given): H includes the low-pass; the sample is the filter output.
+    - raw rate (``bandwidth`` None): the sample is the mean phasor over the ``decimation`` steps of the
+      output period over ``nominal_scale_factor``, so H gains that moving average and the raw channel's
+      uncalibrated gain |SF_instance|/|SF_nominal| (leaving either out overstates or understates the raw
+      noise by tens of percent). This is the small-signal variance for rates well above the quadrature.
     """
-    nyquist = 0.5 / step
-    f = np.linspace(0.0, nyquist, points)
+    f = np.linspace(0.0, 0.5 / step, points)
     gain = np.abs(rate_response(ss, f, step, bandwidth)) ** 2
+    if bandwidth is None:
+        if nominal_scale_factor is None:
+            raise ValueError("the raw channel's variance needs nominal_scale_factor (design sense phasor per rad/s)")
+        raw_gain = np.abs(ss.sense_scale_factor()) / abs(nominal_scale_factor)
+        gain = raw_gain[:, None] ** 2 * gain * moving_average_gain(f, step, decimation)[None, :]
     return np.asarray(noise_density, dtype=np.float64) ** 2 * 2.0 * np.trapezoid(gain, f, axis=-1)
 
 

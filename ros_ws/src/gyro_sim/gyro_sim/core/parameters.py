@@ -36,6 +36,7 @@ __all__ = [
     "MassSpringParameters",
     "ParameterSpec",
     "RingParameters",
+    "check_count",
     "check_finite",
     "check_range",
     "ring_from_geometry",
@@ -83,6 +84,14 @@ def check_range(
     if not (low_ok and high_ok):
         raise ValueError(f"{name}={shown}{suffix} is outside the allowed range {allowed}")
     return number
+
+
+def check_count(name: str, value: Any, minimum: int = 1) -> int:
+    """Return ``value`` as an int if it is a whole number >= ``minimum``, else raise ``ValueError``."""
+    number = check_range(name, value, minimum, None)
+    if number != int(number) or isinstance(value, bool):
+        raise ValueError(f"{name}={value!r} is not a whole number; allowed: integers >= {minimum}")
+    return int(number)
 
 
 def _interval_text(minimum: float | None, maximum: float | None, min_inclusive: bool, max_inclusive: bool) -> str:

@@ -21,7 +21,7 @@ import numpy as np
 import scipy.stats
 from numpy.typing import NDArray
 
-from gyro_sim.core.parameters import DRIFT_NOISE_SPECS, ParameterSpec, check_range
+from gyro_sim.core.parameters import DRIFT_NOISE_SPECS, ParameterSpec, check_count, check_range
 from gyro_sim.core.resonators import MODEL_SPECS
 
 __all__ = ["Population", "Uncertainty", "instance_keys", "unit_samples"]
@@ -145,7 +145,7 @@ class Population:
         first_instance: int = 0,
     ) -> Population:
         """Draw ``count`` instances (indices first_instance...) with pseudo-random Monte Carlo."""
-        check_range("count", count, 1, None)
+        count = check_count("count", count)
         instances = np.arange(first_instance, first_instance + int(count), dtype=np.int64)
         u = unit_samples(seed, instances, max(1, len(uncertainties)))
         return cls.from_unit_samples(model, u[:, : len(uncertainties)], seed, uncertainties, fixed, instances)

@@ -17,7 +17,7 @@ from threadpoolctl import threadpool_limits
 
 from gyro_sim.core.demodulation import lowpass_section
 from gyro_sim.core.discretization import MIN_SAMPLES_PER_PERIOD, DiscreteGyro, discretize
-from gyro_sim.core.parameters import DRIFT_NOISE_SPECS, check_range
+from gyro_sim.core.parameters import DRIFT_NOISE_SPECS, check_count, check_range
 from gyro_sim.core.population import Population
 from gyro_sim.core.rate_profiles import RateProfile
 from gyro_sim.core.resonators import GyroStateSpace, state_space, validate_batch
@@ -52,8 +52,6 @@ class GyroOutput:
         Low-passed demodulated phasors at the sample times [m]; ``rate`` and ``quadrature`` are made
         from these by :func:`~gyro_sim.core.demodulation.calibrated_rate` and ``quadrature_rate``, and
         ``raw_rate`` from ``sense_phasor`` by :func:`~gyro_sim.core.demodulation.raw_rate`.
-    drive_amplitude : ndarray, shape (N, T)
-        |drive_phasor| [m].
     carrier : ndarray, shape (N, 2, T·decimation) or None
         Drive and sense pick-offs [m] at every integration step start, if recorded.
     carrier_time : ndarray, shape (T·decimation,) or None
@@ -70,7 +68,6 @@ class GyroOutput:
     drive_phasor: NDArray[np.complex128]
     sense_filtered: NDArray[np.complex128]
     drive_filtered: NDArray[np.complex128]
-    drive_amplitude: NDArray[np.float64]
     carrier: NDArray[np.float64] | None = None
     carrier_time: NDArray[np.float64] | None = None
 
@@ -121,9 +118,7 @@ class GyroSimulator:
         parameter_update_interval: float = 0.01,
     ) -> None:
         self.output_rate = check_range("output_rate", output_rate, 0.0, None, min_inclusive=False, unit="Hz")
-        self.decimation = int(check_range("decimation", decimation, 1, None))
-        if self.decimation != decimation:
-            raise ValueError(f"decimation={decimation!r} must be a whole number >= 1")
+        self.decimation = check_count("decimation", decimation)
         self.rate_range = check_range("rate_range", rate_range, 0.0, None, min_inclusive=False, unit="rad/s")
         self.step = 1.0 / (self.output_rate * self.decimation)
         self.population = population
@@ -224,7 +219,7 @@ class GyroSimulator:
             Also return the drive and sense pick-offs at every integration step (needs >= 16 steps per
             drive period).
         """
-        samples = int(check_range("samples", samples, 1, None))
+        samples = check_count("samples", samples)
         steps = samples * self.decimation
         t_mid = (self.step_index + np.arange(steps) + 0.5) * self.step
         if hasattr(rate, "rate") and hasattr(rate, "rate_dot"):
@@ -323,7 +318,6 @@ class GyroSimulator:
             drive_phasor=out["d"],
             sense_filtered=out["sf"],
             drive_filtered=out["df"],
-            drive_amplitude=np.abs(out["d"]),
             carrier=carrier if record_carrier else None,
             carrier_time=(first + np.arange(steps)) * self.step if record_carrier else None,
         )
