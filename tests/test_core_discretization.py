@@ -106,3 +106,16 @@ def test_parameter_drift_degrades_the_calibrated_rate_and_is_chunk_independent()
     np.testing.assert_array_equal(_drifting({"sense_damping_ratio": 2e-3}, 500, (13, 200, 287)), drifting)
     with pytest.raises(ValueError, match="unknown parameter"):
         _drifting({"quality": 1.0}, 1)
+
+
+def test_numerical_core_imports_no_ros() -> None:
+    """The core and the offline UQ maths must run without DDS: importing them loads no rclpy."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, gyro_sim.core, gyro_sim.core.reference, gyro_uq.statistics, gyro_uq.allan, gyro_uq.study;"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('rclpy', 'sensor_msgs', 'rosidl_runtime_py')))"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert result.stdout.strip() == "[]"
