@@ -35,7 +35,8 @@ def _noise_density(output_rate: float, decimation: int, instances: int = 64, sec
     segment = round(2.0 * output_rate)
     f, psd = scipy.signal.welch(error, fs=output_rate, nperseg=segment, axis=-1)  # one-sided
     band = (f >= BAND[0]) & (f <= BAND[1])
-    gain = np.abs(rate_response(sim.state_space, f[band], sim.step, sim.demodulator_bandwidth)) ** 2
+    hold = 1.0 / output_rate  # the noise is held over the output period
+    gain = np.abs(rate_response(sim.state_space, f[band], sim.step, sim.demodulator_bandwidth, hold=hold)) ** 2
     # One-sided density 2σ2² for white noise of two-sided intensity σ2² (DriftNoiseParameters).
     density = np.sqrt(np.mean(psd[:, band] / gain) / 2.0)
     # Welch with 50 % overlap: about 2·seconds/segment_length independent averages per bin; the bins
@@ -48,12 +49,16 @@ def test_output_noise_density_does_not_depend_on_step_or_output_rate() -> None:
     reference, sigma = _noise_density(1000.0, 1)
     halved_step, sigma_h = _noise_density(1000.0, 2)
     doubled_rate, sigma_d = _noise_density(2000.0, 1)
-    # Each estimate against the specified density, and against each other; 4 standard errors is a
+    # At carrier resolution too: noise drawn every 2.4 µs step would reach twice the drive frequency and
+    # raise the density by about 18 % (DriftNoiseParameters).
+    carrier_steps, sigma_c = _noise_density(1000.0, GyroSimulator.carrier_decimation(164536.0, 1000.0, 16))
+    estimates = ((reference, sigma), (halved_step, sigma_h), (doubled_rate, sigma_d), (carrier_steps, sigma_c))
+    # Each estimate against the specified density, and against the reference; 4 standard errors is a
     # 99.99 % two-sided bound for these near-Gaussian averages.
-    for estimate, s in ((reference, sigma), (halved_step, sigma_h), (doubled_rate, sigma_d)):
+    for estimate, s in estimates:
         assert abs(estimate / DENSITY - 1) < 4 * s + 0.01
-    assert abs(halved_step / reference - 1) < 4 * math.hypot(sigma, sigma_h)
-    assert abs(doubled_rate / reference - 1) < 4 * math.hypot(sigma, sigma_d)
+    for estimate, s in estimates[1:]:
+        assert abs(estimate / reference - 1) < 4 * math.hypot(sigma, s)
     assert sigma < 0.01  # the test has the power to see a 4 % error
 
 

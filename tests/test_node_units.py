@@ -296,7 +296,9 @@ def test_noise_model_equals_core_for_imu_data_and_matches_simulated_noise(model:
     population = Population.draw(model, 3, 1, [Uncertainty(uncertain, 0.0, spread)], fixed={"drift_coefficient": 0.0})
     sim = GyroSimulator(population, output_rate=200.0, decimation=5, demodulator_bandwidth=50.0)
     noise = RateNoiseModel(sim.state_space, sim.step, 5, 50.0, sim.nominal_scale_factor)
-    np.testing.assert_allclose(noise.unit_demodulated, rate_noise_variance(sim.state_space, 1.0, sim.step, 50.0))
+    np.testing.assert_allclose(
+        noise.unit_demodulated, rate_noise_variance(sim.state_space, 1.0, sim.step, 50.0, decimation=5)
+    )
     output = sim.advance(8000, ConstantRate(1.0))  # 40 s: the variance estimates are good to about 4 %
     settled = slice(200, None)
     for name, series, unit in (("raw", output.raw_rate, noise.unit_raw), ("data", output.rate, noise.unit_demodulated)):

@@ -26,6 +26,7 @@ from gyro_sim.realtime import RealTimeStats, SampleClock, TickPlan
 __all__ = ["GyroEmulator", "SampleMessages"]
 
 NANOSECONDS = 10**9
+_PUBLISHED = ("raw_rate", "rate")  # what the Imu topics carry; the truth is the input itself
 
 
 @dataclass(frozen=True)
@@ -144,7 +145,7 @@ class GyroEmulator:
             self.input_buffer.discard_before(anchor + int(times[-1] * NANOSECONDS))
         else:
             rate, rate_dot = self.profile_source.sample(times)
-        output = self.simulator.advance(plan.samples, rate, rate_dot)
+        output = self.simulator.advance(plan.samples, rate, rate_dot, outputs=_PUBLISHED)
         messages = []
         for j, stamp in enumerate(self.clock.stamps_ns(plan)):
             messages.append(
@@ -171,8 +172,7 @@ class GyroEmulator:
         drift_changed = settings.drift_noise != old.drift_noise
         if drift_changed:
             drawn = settings.draw_population()
-            for name, values in drawn.drift_noise.items():
-                self.simulator.drift_noise[name] = np.array(values, dtype=np.float64)
+            self.simulator.update_drift_noise(drawn.drift_noise)
             self.population = drawn
         if drift_changed or settings.frame_id != old.frame_id:
             self._build_encoders()

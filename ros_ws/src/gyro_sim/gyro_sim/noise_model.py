@@ -50,7 +50,7 @@ class RateNoiseModel:
         unique, inverse = np.unique(table, axis=0, return_inverse=True)
         first = np.array([np.flatnonzero(inverse.ravel() == k)[0] for k in range(unique.shape[0])])
         distinct = ss.select(first)
-        demodulated = rate_noise_variance(distinct, 1.0, step, bandwidth)
+        demodulated = rate_noise_variance(distinct, 1.0, step, bandwidth, decimation=decimation)
         raw = rate_noise_variance(
             distinct, 1.0, step, None, decimation=decimation, nominal_scale_factor=nominal_scale_factor
         )

@@ -83,16 +83,18 @@ def quadrature_rate(
 
 
 def rate_response(
-    ss: GyroStateSpace, frequency: ArrayLike, step: float, bandwidth: float | None
+    ss: GyroStateSpace, frequency: ArrayLike, step: float, bandwidth: float | None, *, hold: float | None = None
 ) -> NDArray[np.complex128]:
     """Complex gain from a small rate modulation at ``frequency`` [Hz] to the calibrated rate, (N, F).
 
     The product of (a) the resonator's envelope response, from first-order perturbation of the steady
     state: a rate modulation cos(ν·t) puts sidebands at ωd ± ν on the sense mode, P(±ν) =
     C_s·(i(ωd ± ν) − A0)⁻¹·A_rate·X0 / C_d·X0, and the in-phase demodulator sees
-    [P(ν)·conj(SF) + conj(P(−ν))·SF]/(2|SF|²); (b) the held input, sampled at step midpoints
-    (sinc(νh/2)); (c) the integrate-and-dump over the step, stamped at its end (sinc(νh/2)·exp(−iνh/2));
-    (d) the Butterworth low-pass at the step rate (left out when ``bandwidth`` is None: the raw channel).
+    [P(ν)·conj(SF) + conj(P(−ν))·SF]/(2|SF|²); (b) the held input: an input rate sampled at step
+    midpoints (sinc(νh/2)), or held over ``hold`` seconds (sinc(ν·hold/2); the white noise is held over
+    the output period); (c) the integrate-and-dump over the step, stamped at its end
+    (sinc(νh/2)·exp(−iνh/2)); (d) the Butterworth low-pass at the step rate (left out when ``bandwidth``
+    is None: the raw channel).
     """
     f = np.atleast_1d(np.asarray(frequency, dtype=np.float64))
     nu = 2.0 * np.pi * f
@@ -110,14 +112,14 @@ def rate_response(
     sf = ss.ratio_scale_factor()[:, None]
     mechanical = (sideband(nu) * np.conj(sf) + np.conj(sideband(-nu)) * sf) / (2 * np.abs(sf) ** 2)
     half = nu * step / 2
-    hold = np.sinc(half / np.pi)
+    held = np.sinc(nu * (step if hold is None else hold) / (2 * np.pi))
     dump = np.sinc(half / np.pi) * np.exp(-1j * half)
     if bandwidth is None:
         lowpass = np.ones_like(f, dtype=np.complex128)
     else:
         section = lowpass_section(bandwidth, step)
         _, lowpass = scipy.signal.sosfreqz(section[None, :], worN=f, fs=1.0 / step)
-    return mechanical * (hold * dump * lowpass)[None, :]
+    return mechanical * (held * dump * lowpass)[None, :]
 
 
 def moving_average_gain(frequency: ArrayLike, step: float, decimation: int) -> NDArray[np.float64]:
@@ -139,9 +141,10 @@ def rate_noise_variance(
 ) -> NDArray[np.float64]:
     """Variance of a rate output due to white rate noise of density σ2 [(rad/s)/√Hz], shape (N,).
 
-    The held noise is a white sequence of variance σ2²/h, i.e. a flat two-sided density σ2² up to the
-    step's Nyquist frequency; the output variance is σ2²·2∫|H(f)|² df over that band, with H from
-    :func:`rate_response`. Used for the Imu ``angular_velocity_covariance``.
+    The noise is one normal per output period T = ``decimation``·h, of variance σ2²/T, held over it
+    (:class:`~gyro_sim.core.parameters.DriftNoiseParameters`): a flat two-sided density σ2² across the
+    output band with the hold's sinc² roll-off beyond. The output variance is σ2²·2∫|H(f)|² df, H from
+    :func:`rate_response` with the hold T. Used for the Imu ``angular_velocity_covariance``.
 
     - calibrated rate (``bandwidth`` given): H includes the low-pass; the sample is the filter output.
     - raw rate (``bandwidth`` None): the sample is the mean phasor over the ``decimation`` steps of the
@@ -149,8 +152,14 @@ def rate_noise_variance(
       uncalibrated gain |SF_instance|/|SF_nominal| (leaving either out overstates or understates the raw
       noise by tens of percent). This is the small-signal variance for rates well above the quadrature.
     """
-    f = np.linspace(0.0, 0.5 / step, points)
-    gain = np.abs(rate_response(ss, f, step, bandwidth)) ** 2
+    hold = step * decimation
+    # Dense over the output band, then geometric out to where sinc² of the hold and the resonator's
+    # roll-off leave less than 1e-3 of the power (a resonator with a wide bandwidth, such as a ring at
+    # ξ = 0.01, passes noise far beyond the output Nyquist frequency into the samples).
+    band = np.linspace(0.0, 0.5 / hold, points)
+    tail = np.geomspace(0.5 / hold, max(8.0 / hold, 0.5 / step), points)[1:]
+    f = np.concatenate([band, tail])
+    gain = np.abs(rate_response(ss, f, step, bandwidth, hold=hold)) ** 2
     if bandwidth is None:
         if nominal_scale_factor is None:
             raise ValueError("the raw channel's variance needs nominal_scale_factor (design sense phasor per rad/s)")

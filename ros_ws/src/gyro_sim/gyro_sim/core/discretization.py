@@ -46,6 +46,7 @@ __all__ = [
     "exact_demodulation_row",
     "exact_step",
     "exact_transition",
+    "state_scaling",
 ]
 
 MIN_SAMPLES_PER_PERIOD = 16
@@ -202,7 +203,7 @@ def _drive_scale(ss: GyroStateSpace) -> NDArray[np.float64]:
     return np.where(amplitude > 0, amplitude, 1.0)
 
 
-def _state_scaling(ss: GyroStateSpace) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def state_scaling(ss: GyroStateSpace) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     amplitude = _drive_scale(ss)
     w = ss.drive_frequency
     rows = np.stack([1 / amplitude, 1 / amplitude, 1 / (w * amplitude), 1 / (w * amplitude)], axis=1)
@@ -248,7 +249,7 @@ def _expand(
     h = check_range("step", step, 0.0, None, min_inclusive=False, unit="s")
     rate_max = check_range("rate_range", rate_range, 0.0, None, min_inclusive=False, unit="rad/s")
     check_range("tolerance", tolerance, 0.0, 1e-3, min_inclusive=False)
-    rows, cols = _state_scaling(ss)
+    rows, cols = state_scaling(ss)
     scale_phi = rows[:, :, None] * cols[:, None, :]
     if degree is None:
         # The Dyson series term of order k is bounded by (‖A_rate‖·Ω_max·h)^k / k!, with an extra 2^-k

@@ -407,9 +407,15 @@ class DriftNoiseParameters(_Validated):
 
     The rate the resonator feels is Ω(t) + b + σ1·(exp(a_d·t) − 1) + σ2·ζ(t) (eq. 2.11), where ζ(t) is
     Gaussian white noise of unit two-sided intensity, E[ζ(t)·ζ(s)] = δ(t − s). σ2 is therefore a rate
-    noise density in (rad/s)/√Hz, equal to the angle random walk in rad/√s. Over an integration step h
-    the resonator feels the step average of ζ, a normal variate of variance 1/h, which makes the output
-    noise density independent of the step and of the output rate.
+    noise density in (rad/s)/√Hz, equal to the angle random walk in rad/√s.
+
+    Discretisation: ζ is realised as its average over each output period T = 1/f_out, a normal variate
+    of variance 1/T held over the T/h integration steps of that period. Its density is then σ2² (flat)
+    across the output band, whatever the step. Drawing a new value every integration step instead would
+    put noise near twice the drive frequency when the step resolves the carrier; mixed with the drive
+    velocity it lands in the sense band and raises the demodulated rate's noise density by up to √1.5
+    (measured: 1.18 at 16 steps per drive period), so the output would depend on the step size. Rate
+    noise of the electronics referred to the input is not white out to 50 kHz anyway.
     """
 
     _SPECS = DRIFT_NOISE_SPECS

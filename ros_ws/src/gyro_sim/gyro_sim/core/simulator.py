@@ -8,7 +8,7 @@ quadrature channel and the demodulated phasors; carrier-resolution pick-offs onl
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -16,14 +16,18 @@ from numpy.typing import ArrayLike, NDArray
 from threadpoolctl import threadpool_limits
 
 from gyro_sim.core.demodulation import lowpass_section
-from gyro_sim.core.discretization import MIN_SAMPLES_PER_PERIOD, DiscreteGyro, discretize
+from gyro_sim.core.discretization import MIN_SAMPLES_PER_PERIOD, DiscreteGyro, discretize, state_scaling
 from gyro_sim.core.parameters import DRIFT_NOISE_SPECS, check_count, check_range
 from gyro_sim.core.population import Population
 from gyro_sim.core.rate_profiles import RateProfile
 from gyro_sim.core.resonators import GyroStateSpace, state_space, validate_batch
-from gyro_sim.core.stepping import advance_kernel, pack_step_map
+from gyro_sim.core.stepping import ROWS, LaneBlocks, MapLayout, dropped_map_size, load_kernel, parity_mask
 
-__all__ = ["DEFAULT_RATE_RANGE", "GyroOutput", "GyroSimulator"]
+__all__ = ["DEFAULT_RATE_RANGE", "OUTPUTS", "RATE_OUTPUTS", "GyroOutput", "GyroSimulator"]
+
+_PHASOR_OUTPUTS = ("sense_phasor", "drive_phasor", "sense_filtered", "drive_filtered")
+RATE_OUTPUTS = ("rate", "raw_rate", "quadrature", "felt_rate")
+OUTPUTS = RATE_OUTPUTS + _PHASOR_OUTPUTS
 
 DEFAULT_RATE_RANGE = float(np.deg2rad(2000.0))  # rad/s: a common MEMS full-scale range, ±2000 °/s
 
@@ -31,6 +35,9 @@ DEFAULT_RATE_RANGE = float(np.deg2rad(2000.0))  # rad/s: a common MEMS full-scal
 @dataclass(frozen=True)
 class GyroOutput:
     """One advance of N instances over T output samples.
+
+    The eight per-sample arrays from ``felt_rate`` to ``drive_filtered`` are None unless asked for
+    (:meth:`GyroSimulator.advance`'s ``outputs``; all by default).
 
     Attributes
     ----------
@@ -60,14 +67,14 @@ class GyroOutput:
 
     time: NDArray[np.float64]
     true_rate: NDArray[np.float64]
-    felt_rate: NDArray[np.float64]
-    raw_rate: NDArray[np.float64]
-    rate: NDArray[np.float64]
-    quadrature: NDArray[np.float64]
-    sense_phasor: NDArray[np.complex128]
-    drive_phasor: NDArray[np.complex128]
-    sense_filtered: NDArray[np.complex128]
-    drive_filtered: NDArray[np.complex128]
+    felt_rate: NDArray[np.float64] | None
+    raw_rate: NDArray[np.float64] | None
+    rate: NDArray[np.float64] | None
+    quadrature: NDArray[np.float64] | None
+    sense_phasor: NDArray[np.complex128] | None
+    drive_phasor: NDArray[np.complex128] | None
+    sense_filtered: NDArray[np.complex128] | None
+    drive_filtered: NDArray[np.complex128] | None
     carrier: NDArray[np.float64] | None = None
     carrier_time: NDArray[np.float64] | None = None
 
@@ -102,6 +109,9 @@ class GyroSimulator:
         interval's midpoint); the calibration stays the factory one, so the drift shows as rate error.
     parameter_update_interval : float
         [s], rounded to whole output samples.
+    exploit_parity : bool
+        Skip the step-map entries that the Ω → −Ω symmetry of an aligned gyroscope makes zero (half of
+        them; :mod:`gyro_sim.core.stepping`). Used only where the symmetry holds; False is for checks.
     """
 
     def __init__(
@@ -116,6 +126,7 @@ class GyroSimulator:
         tolerance: float = 1e-10,
         parameter_drift: Mapping[str, ArrayLike] | None = None,
         parameter_update_interval: float = 0.01,
+        exploit_parity: bool = True,
     ) -> None:
         self.output_rate = check_range("output_rate", output_rate, 0.0, None, min_inclusive=False, unit="Hz")
         self.decimation = check_count("decimation", decimation)
@@ -127,6 +138,8 @@ class GyroSimulator:
         self.demodulator_bandwidth = float(demodulator_bandwidth)
         self._section = lowpass_section(demodulator_bandwidth, self.step, 1.0 / self.output_rate)
         self.tolerance = tolerance
+        self.exploit_parity = bool(exploit_parity)
+        self._blocks: LaneBlocks | None = None
         self._discretize(self.state_space)
         self.parameter_drift = self._check_drift(parameter_drift or {})
         interval = check_range(
@@ -138,18 +151,99 @@ class GyroSimulator:
             self.nominal_scale_factor = complex(nominal_ss.sense_scale_factor()[0])
             self.ratio_scale_factor = self.state_space.ratio_scale_factor()
             self.ratio_at_rest = self.state_space.sense_drive_ratio(0.0)
-        n = population.count
-        self.state = np.zeros((n, 4))
-        self.oscillator = np.zeros((n, 2))
-        self.oscillator[:, 1] = 1.0  # (sin, cos) of the drive phase at t = 0
-        self.filter_state = np.zeros((n, 4), dtype=np.complex128)
-        self.saturation_count = np.zeros(n, dtype=np.int64)
+        blocks = self._blocks
+        assert blocks is not None
+        blocks.set("x5", 1.0)  # (sin, cos) of the drive phase at t = 0 are (0, 1)
+        self._write_drift_noise()
+        blocks.set("sf_re", self.ratio_scale_factor.real)
+        blocks.set("sf_im", self.ratio_scale_factor.imag)
+        blocks.set("inv_sf_sq", 1.0 / np.abs(self.ratio_scale_factor) ** 2)
+        blocks.set("rest_re", self.ratio_at_rest.real)
+        blocks.set("rest_im", self.ratio_at_rest.imag)
+        blocks.set_keys(population.noise_keys)
         self.step_index = 0
 
+    def update_drift_noise(self, values: Mapping[str, ArrayLike]) -> None:
+        """Change drift/noise parameters (names of ``DRIFT_NOISE_SPECS``) from the next step on.
+
+        Values are scalars or per-instance arrays in the specs' units; they are validated like the
+        population's (a bad value raises ``ValueError`` and changes nothing).
+        """
+        unknown = sorted(set(values) - set(self.drift_noise))
+        if unknown:
+            raise ValueError(f"unknown drift/noise parameter(s) {unknown}; allowed: {sorted(self.drift_noise)}")
+        merged = dict(self.drift_noise)
+        for name, value in values.items():
+            merged[name] = np.broadcast_to(np.asarray(value, dtype=np.float64), (self.count,)).copy()
+        self.drift_noise = validate_batch(DRIFT_NOISE_SPECS, merged, self.count)
+        self._write_drift_noise()
+
+    def _write_drift_noise(self) -> None:
+        blocks = self._blocks
+        assert blocks is not None
+        noise = self.drift_noise
+        blocks.set("bias", noise["rate_bias"])
+        # One normal per output period, of variance 1/T (DriftNoiseParameters).
+        blocks.set("noise_scale", noise["rate_noise_density"] * np.sqrt(self.output_rate))
+        blocks.set("drift_c", noise["drift_coefficient"])
+        blocks.set("drift_a", noise["drift_exponent"])
+
     def _discretize(self, ss: GyroStateSpace) -> None:
-        self.discrete: DiscreteGyro = discretize(ss, self.step, self.rate_range, tolerance=self.tolerance)
+        # Under parameter drift the maps are rebuilt: start from the current degree, so that the kernel
+        # (compiled per degree) is normally kept.
+        start = self.discrete.degree if self._blocks is not None else None
+        self.discrete: DiscreteGyro = discretize(
+            ss, self.step, self.rate_range, tolerance=self.tolerance, degree=start
+        )
         d = self.discrete
-        self._step_map = pack_step_map(d.transition, d.euler_transition, d.sense_row, d.drive_row)
+        layout = MapLayout(d.degree, self.exploit_parity and parity_mask(ss))
+        if layout.parity:
+            # The skipped entries are zero by symmetry; their computed values must be rounding noise.
+            rows, cols = state_scaling(ss)
+            row_scale = np.concatenate([rows, np.repeat(rows[:, :1], 4, axis=1)], axis=1)
+            dropped = dropped_map_size(
+                layout, d.transition, d.euler_transition, d.sense_row, d.drive_row, row_scale, cols
+            )
+            if dropped > 1e-3 * self.tolerance:
+                layout = MapLayout(d.degree, False)
+        if self._blocks is None or self._blocks.layout != layout:
+            blocks = LaneBlocks(self.count, layout)
+            if self._blocks is not None:
+                for name in ROWS:
+                    blocks.set(name, self._blocks.get(name))
+            self._blocks = blocks
+            self._kernel = load_kernel(layout)
+        self._blocks.set_map(d.transition, d.euler_transition, d.sense_row, d.drive_row)
+        for name, (a, b) in (("r00", (0, 0)), ("r01", (0, 1)), ("r10", (1, 0)), ("r11", (1, 1))):
+            self._blocks.set(name, d.drive_rotation[:, a, b])
+
+    @property
+    def state(self) -> NDArray[np.float64]:
+        """Resonator state (drive x, sense y, their velocities), shape (N, 4) [m, m/s] (a copy)."""
+        return np.stack([self._blocks.get(f"x{j}") for j in range(4)], axis=1)
+
+    @property
+    def oscillator(self) -> NDArray[np.float64]:
+        """(sin, cos) of the drive phase, shape (N, 2) (a copy)."""
+        return np.stack([self._blocks.get("x4"), self._blocks.get("x5")], axis=1)
+
+    @property
+    def filter_state(self) -> NDArray[np.complex128]:
+        """The low-pass delays of the sense and drive phasors, shape (N, 4) complex (a copy)."""
+        get = self._blocks.get
+        return np.stack(
+            [get(f"{w}_{c}_re") + 1j * get(f"{w}_{c}_im") for c in ("zs", "zd") for w in ("w1", "w2")], axis=1
+        )
+
+    @property
+    def saturation_count(self) -> NDArray[np.int64]:
+        """Steps at which each instance's felt rate was clipped to the full-scale range, shape (N,)."""
+        return self._blocks.get("saturated").astype(np.int64)
+
+    @property
+    def state_bytes(self) -> int:
+        """Bytes of per-instance working memory (maps, state, constants), padding blocks included."""
+        return int(self._blocks.buffer.nbytes)
 
     def _check_drift(self, drift: Mapping[str, ArrayLike]) -> dict[str, NDArray[np.float64]]:
         allowed = set(self.population.parameters)
@@ -205,6 +299,7 @@ class GyroSimulator:
         rate_dot: ArrayLike | None = None,
         *,
         record_carrier: bool = False,
+        outputs: Collection[str] | None = None,
     ) -> GyroOutput:
         """Advance all instances by ``samples`` output samples.
 
@@ -218,8 +313,17 @@ class GyroSimulator:
         record_carrier : bool
             Also return the drive and sense pick-offs at every integration step (needs >= 16 steps per
             drive period).
+        outputs : collection of str, optional
+            The per-sample fields of :class:`GyroOutput` to fill, from :data:`OUTPUTS` (default: all);
+            the others are None. With thousands of instances at 1 kHz, writing all eight arrays
+            (96 bytes per instance and sample) costs several times the physics; ``RATE_OUTPUTS`` or just
+            ``("rate",)`` keep a Monte Carlo run compute-bound.
         """
         samples = check_count("samples", samples)
+        wanted = frozenset(OUTPUTS if outputs is None else outputs)
+        unknown = sorted(wanted - set(OUTPUTS))
+        if unknown:
+            raise ValueError(f"outputs names unknown field(s) {unknown}; allowed: {list(OUTPUTS)}")
         steps = samples * self.decimation
         t_mid = (self.step_index + np.arange(steps) + 0.5) * self.step
         if hasattr(rate, "rate") and hasattr(rate, "rate_dot"):
@@ -250,7 +354,7 @@ class GyroSimulator:
                     self._discretize(self._drifted_state_space(midpoint))
                 count = min(samples - done, self._update_samples - sample_index % self._update_samples)
                 columns = slice(done * self.decimation, (done + count) * self.decimation)
-                parts.append(self._run(count, base[:, columns], base_dot[:, columns], record_carrier))
+                parts.append(self._run(count, base[:, columns], base_dot[:, columns], record_carrier, wanted))
                 done += count
             return GyroOutput(
                 **{
@@ -260,48 +364,48 @@ class GyroSimulator:
                     for f in fields(GyroOutput)
                 }
             )
-        return self._run(samples, base, base_dot, record_carrier)
+        return self._run(samples, base, base_dot, record_carrier, wanted)
 
     def _run(
-        self, samples: int, base: NDArray[np.float64], base_dot: NDArray[np.float64], record_carrier: bool
+        self,
+        samples: int,
+        base: NDArray[np.float64],
+        base_dot: NDArray[np.float64],
+        record_carrier: bool,
+        outputs: frozenset[str],
     ) -> GyroOutput:
         steps = samples * self.decimation
         n = self.count
-        out = {name: np.empty((n, samples), dtype=np.complex128) for name in ("s", "d", "sf", "df")}
-        real = {name: np.empty((n, samples)) for name in ("raw", "rate", "quad", "felt")}
+
+        def array(name: str, dtype: type) -> NDArray:
+            return np.empty((n, samples if name in outputs else 0), dtype=dtype)
+
+        arrays = {name: array(name, np.float64) for name in ("raw_rate", "rate", "quadrature", "felt_rate")}
+        arrays |= {name: array(name, np.complex128) for name in _PHASOR_OUTPUTS}
         carrier = np.empty((n, 2, steps if record_carrier else 0))
-        noise_scale = self.drift_noise["rate_noise_density"] / np.sqrt(self.step)
-        advance_kernel(
-            self._step_map,
-            self.discrete.drive_rotation,
-            self.state,
-            self.oscillator,
-            self.filter_state,
-            self._section,
+        nominal = self.nominal_scale_factor
+        self._kernel(
+            self._blocks.buffer,
+            n,
             np.ascontiguousarray(base),
             np.ascontiguousarray(base_dot),
-            self.drift_noise["rate_bias"],
-            self.drift_noise["drift_coefficient"],
-            self.drift_noise["drift_exponent"],
-            noise_scale,
-            self.population.noise_keys,
             self.step_index,
             self.step,
             self.rate_range,
             self.decimation,
-            self.nominal_scale_factor,
-            self.ratio_scale_factor,
-            self.ratio_at_rest,
-            real["raw"],
-            real["rate"],
-            real["quad"],
-            out["s"],
-            out["d"],
-            out["sf"],
-            out["df"],
-            real["felt"],
+            self._section,
+            nominal.real,
+            nominal.imag,
+            1.0 / abs(nominal),
+            arrays["raw_rate"],
+            arrays["rate"],
+            arrays["quadrature"],
+            arrays["sense_phasor"],
+            arrays["drive_phasor"],
+            arrays["sense_filtered"],
+            arrays["drive_filtered"],
+            arrays["felt_rate"],
             carrier,
-            self.saturation_count,
         )
         first = self.step_index
         self.step_index += steps
@@ -310,14 +414,7 @@ class GyroSimulator:
         return GyroOutput(
             time=sample_time,
             true_rate=truth[0] if truth.shape[0] == 1 else truth,
-            felt_rate=real["felt"],
-            raw_rate=real["raw"],
-            rate=real["rate"],
-            quadrature=real["quad"],
-            sense_phasor=out["s"],
-            drive_phasor=out["d"],
-            sense_filtered=out["sf"],
-            drive_filtered=out["df"],
+            **{name: (values if name in outputs else None) for name, values in arrays.items()},
             carrier=carrier if record_carrier else None,
             carrier_time=(first + np.arange(steps)) * self.step if record_carrier else None,
         )

@@ -1,295 +1,295 @@
-"""The hot loop: advance N gyroscope instances by K exact steps (numba, parallel over instances).
+"""The hot loop: N instances in blocks of eight SIMD lanes, advanced by K exact steps.
 
-One pass per step and instance: the rate the resonator feels (input + bias + drift + white noise, thesis
-eq. 2.11), the demodulation integrals of the step (linear functionals of the state at its start, see
-:mod:`gyro_sim.core.discretization`), the second-order low-pass of the demodulated phasors, and the
-state transition, all as Horner evaluations of the per-instance polynomials in u = Ω/Ω_max. Nothing
-about the carrier is stored unless carrier samples are asked for.
+Memory layout. Instances are packed eight to a block; a block is one flat float64 array of rows, each row
+holding one quantity for the eight lanes: the state, the filter delays, the per-instance constants,
+scratch, and then the map coefficients (polynomials in u = Ω/Ω_max of the transition and of the
+demodulation functionals, :mod:`gyro_sim.core.discretization`). Padding lanes of the last block copy
+instance 0 and are never returned.
 
-Instances never interact, so instance i computes bit-identical results whatever the batch it is in
-and however many threads run. The white noise is counter-based (a SplitMix64 hash of the instance key
-and the global step index, then Box-Muller), so it too is independent of batching and chunking.
+Parity. For an aligned gyroscope (no coupling between the axes other than through Ω) the equations are
+unchanged by Ω → −Ω together with a sign flip of the sense axis, so an entry of order o of the map is zero
+unless the parities of its row and column and (−1)^o multiply to +1. :func:`parity_mask` checks that
+symmetry on the matrices; the kernel then skips those entries (half of them), exactly.
+
+The kernel itself is generated per layout (:mod:`gyro_sim.core.kernel_source`), written to a cache
+directory and compiled by numba once; numba caches the machine code beside it. Instances never
+interact and every lane runs the same instructions, so instance i computes bit-identical results
+whatever the batch and the block it is in and however many threads run. The white noise is
+counter-based (:mod:`gyro_sim.core.random_streams`), so it too is independent of batching and chunking.
 """
 
 from __future__ import annotations
 
-import math
+import hashlib
+import importlib.util
+import os
+import sys
+import tempfile
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
 
 import numpy as np
-from numba import njit, prange
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["advance_kernel", "pack_step_map", "standard_normals"]
+from gyro_sim.core import random_streams, simd
+from gyro_sim.core.kernel_source import _EULER, kernel_source
+from gyro_sim.core.random_streams import standard_normals
+from gyro_sim.core.resonators import GyroStateSpace
 
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
-_MIX2 = np.uint64(0x94D049BB133111EB)
-_TWO_PI = 2.0 * math.pi
-_INV_2_53 = 1.0 / 9007199254740992.0
-_RENORMALISE_EVERY = 1 << 16
+__all__ = [
+    "KERNEL_CACHE_ENV",
+    "LANES",
+    "LaneBlocks",
+    "MapLayout",
+    "kernel_cache_dir",
+    "load_kernel",
+    "parity_mask",
+    "standard_normals",
+]
+
+LANES = 8
+RENORMALISE_EVERY = 1 << 16
+KERNEL_CACHE_ENV = "GYRO_SIM_KERNEL_CACHE"
+KERNEL_VERSION = 1  # part of the generated file's name: bump when the template's meaning changes
+
+_FIXED_ROWS = (
+    # state: drive and sense positions and velocities, then (sin, cos) of the drive phase
+    "x0", "x1", "x2", "x3", "x4", "x5",
+    # the drive oscillator's exact step
+    "r00", "r01", "r10", "r11",
+    # Butterworth delays and outputs for the sense and drive phasors (real and imaginary parts)
+    "w1_zs_re", "w2_zs_re", "w1_zs_im", "w2_zs_im", "w1_zd_re", "w2_zd_re", "w1_zd_im", "w2_zd_im",
+    "y_zs_re", "y_zs_im", "y_zd_re", "y_zd_im",
+    # sums over the current output period (the means at a sample's end)
+    "sum_zs_re", "sum_zs_im", "sum_zd_re", "sum_zd_im", "sum_rate",
+    # per-instance constants
+    "bias", "noise_scale", "drift_c", "drift_a", "sf_re", "sf_im", "inv_sf_sq", "rest_re", "rest_im", "key",
+    # scratch: the held noise normal and its pair, drift, per-instance input rate, saturation count
+    "noise", "spare", "drift", "base", "base_dot", "saturated",
+    "out_raw", "out_rate", "out_quad",
+)  # fmt: skip
+ROWS = {name: index for index, name in enumerate(_FIXED_ROWS)}
+STATE_PARITY = (1, -1, 1, -1, 1, 1)  # drive x, sense y, drive v, sense v, oscillator sin, cos
+OUTPUT_PARITY = (1, -1, 1, -1, -1, -1, 1, 1)  # the four new states, then Re/Im of the sense and drive functionals
 
 
-@njit(cache=True, inline="always")
-def _mix64(z: np.uint64) -> np.uint64:
-    z = (z ^ (z >> np.uint64(30))) * _MIX1
-    z = (z ^ (z >> np.uint64(27))) * _MIX2
-    return z ^ (z >> np.uint64(31))
+@dataclass(frozen=True)
+class MapLayout:
+    """Which map entries a kernel evaluates: (order, state column j, output row r), order −1 for Ω'.
 
-
-@njit(cache=True, inline="always")
-def _normal_pair(key: np.uint64, index: np.int64) -> tuple[float, float]:
-    """The two standard normals of stream ``key`` at indices 2m and 2m+1, m = index // 2.
-
-    SplitMix64 in counter mode gives two 53-bit uniforms, Box-Muller turns them into two normals.
+    Output rows 0-3 are the new state, 4-7 Re/Im of the sense and drive demodulation functionals.
     """
-    pair = np.uint64(index >> 1)
-    h1 = _mix64(key + (np.uint64(2) * pair + np.uint64(1)) * _GOLDEN)
-    h2 = _mix64(key + (np.uint64(2) * pair + np.uint64(2)) * _GOLDEN)
-    u1 = (float(h1 >> np.uint64(11)) + 0.5) * _INV_2_53  # in (0, 1): log never sees 0
-    u2 = float(h2 >> np.uint64(11)) * _INV_2_53
-    radius = math.sqrt(-2.0 * math.log(u1))
-    angle = _TWO_PI * u2
-    return radius * math.cos(angle), radius * math.sin(angle)
+
+    degree: int
+    parity: bool
+
+    @property
+    def entries(self) -> tuple[tuple[int, int, int], ...]:
+        out = []
+        for order in [*range(self.degree + 1), _EULER]:
+            for j in range(6):
+                for row in range(4 if order == _EULER else 8):
+                    odd = order == _EULER or order % 2 == 1
+                    if self.parity and STATE_PARITY[j] * OUTPUT_PARITY[row] != (-1 if odd else 1):
+                        continue
+                    out.append((order, j, row))
+        return tuple(out)
+
+    @property
+    def map_start(self) -> int:
+        return len(_FIXED_ROWS)
+
+    @property
+    def rows(self) -> int:
+        return len(_FIXED_ROWS) + len(self.entries)
+
+    @property
+    def name(self) -> str:
+        return f"degree{self.degree}_{'parity' if self.parity else 'dense'}"
+
+    def source(self) -> str:
+        return kernel_source(self.name, self.entries, ROWS, self.map_start, self.parity, RENORMALISE_EVERY)
 
 
-@njit(cache=True, inline="always")
-def _normal(key: np.uint64, index: np.int64) -> float:
-    """Standard normal number ``index`` of the stream ``key``."""
-    first, second = _normal_pair(key, index)
-    return second if index & 1 else first
+def parity_mask_holds(
+    a0: NDArray[np.float64],
+    a_rate: NDArray[np.float64],
+    a_rate_sq: NDArray[np.float64],
+    a_rate_dot: NDArray[np.float64],
+    force_input: NDArray[np.float64],
+) -> bool:
+    """True if every instance is symmetric under Ω → −Ω with the sense axis flipped (S = diag(1, −1, 1, −1)).
+
+    Then S·A0·S = A0, S·A_Ω·S = −A_Ω, S·A_Ω²·S = A_Ω², S·A_Ω'·S = −A_Ω' and S·b = b, and the step map's
+    entries have the parities of :class:`MapLayout`. Tested to rounding (1e-13 of each matrix's size).
+    """
+    s = np.array(STATE_PARITY[:4], dtype=np.float64)
+    flip = s[:, None] * s[None, :]
+
+    def symmetric(matrix: NDArray[np.float64], sign: float) -> bool:
+        scale = float(np.max(np.abs(matrix), initial=0.0))
+        return bool(np.all(np.abs(flip * matrix - sign * matrix) <= 1e-13 * scale))
+
+    force_ok = bool(np.all(np.abs(force_input * (1 - s)) <= 1e-13 * float(np.max(np.abs(force_input), initial=0.0))))
+    return (
+        symmetric(a0, 1.0)
+        and symmetric(a_rate, -1.0)
+        and symmetric(a_rate_sq, 1.0)
+        and symmetric(a_rate_dot, -1.0)
+        and force_ok
+    )
 
 
-@njit(cache=True, parallel=True)
-def standard_normals(keys: NDArray[np.uint64], first_index: int, count: int) -> NDArray[np.float64]:
-    """The normals the kernel uses: shape (len(keys), count), numbers first_index.. of each stream."""
-    out = np.empty((keys.shape[0], count))
-    for i in prange(keys.shape[0]):
-        for k in range(count):
-            out[i, k] = _normal(keys[i], np.int64(first_index + k))
-    return out
+def parity_mask(ss: GyroStateSpace) -> bool:
+    """:func:`parity_mask_holds` for a state space, with its pick-offs (drive even, sense odd)."""
+    s = np.array(STATE_PARITY[:4], dtype=np.float64)
+    pickoffs_ok = not np.any(ss.drive_pickoff * (1 - s)) and not np.any(ss.sense_pickoff * (1 + s))
+    return pickoffs_ok and parity_mask_holds(ss.a0, ss.a_rate, ss.a_rate_sq, ss.a_rate_dot, ss.force_input)
 
 
-def pack_step_map(
+class LaneBlocks:
+    """The kernel's working memory for N instances: shape (ceil(N/8), rows·8), 64-byte aligned rows."""
+
+    def __init__(self, count: int, layout: MapLayout) -> None:
+        self.count = count
+        self.layout = layout
+        self.blocks = -(-count // LANES)
+        width = layout.rows * LANES
+        # Over-allocate and slice so that every row starts on a 64-byte boundary (one zmm load).
+        raw = np.zeros(self.blocks * width + LANES)
+        offset = (-raw.ctypes.data // 8) % LANES
+        self.buffer = raw[offset : offset + self.blocks * width].reshape(self.blocks, width)
+
+    def _rows(self) -> NDArray[np.float64]:
+        return self.buffer.reshape(self.blocks, self.layout.rows, LANES)
+
+    def get(self, name: str) -> NDArray[np.float64]:
+        """Row ``name`` for the N instances (a copy)."""
+        return self._rows()[:, ROWS[name], :].reshape(-1)[: self.count].copy()
+
+    def set(self, name: str, values: ArrayLike) -> None:
+        """Set row ``name`` to ``values`` (scalar or shape (N,)); padding lanes copy instance 0."""
+        self._set_row(ROWS[name], values)
+
+    def _set_row(self, row: int, values: ArrayLike) -> None:
+        flat = np.empty(self.blocks * LANES)
+        flat[: self.count] = np.broadcast_to(np.asarray(values, dtype=np.float64), (self.count,))
+        flat[self.count :] = flat[0]
+        self._rows()[:, row, :] = flat.reshape(self.blocks, LANES)
+
+    def set_keys(self, keys: NDArray[np.uint64]) -> None:
+        """Store the noise keys' bits in the ``key`` row (the kernel reads them back as uint64)."""
+        self.set("key", np.ascontiguousarray(keys, dtype=np.uint64).view(np.float64))
+
+    def set_map(
+        self,
+        transition: NDArray[np.float64],
+        euler_transition: NDArray[np.float64],
+        sense_row: NDArray[np.complex128],
+        drive_row: NDArray[np.complex128],
+    ) -> None:
+        """Write the map coefficients (shapes as in :class:`~gyro_sim.core.discretization.DiscreteGyro`)."""
+        start = self.layout.map_start
+        for k, (order, j, row) in enumerate(self.layout.entries):
+            if order == _EULER:
+                values = euler_transition[:, row, j]
+            elif row < 4:
+                values = transition[:, order, row, j]
+            else:
+                functional = sense_row if row < 6 else drive_row
+                part = functional[:, order, j]
+                values = part.real if row % 2 == 0 else part.imag
+            self._set_row(start + k, values)
+
+
+def dropped_map_size(
+    layout: MapLayout,
     transition: NDArray[np.float64],
     euler_transition: NDArray[np.float64],
     sense_row: NDArray[np.complex128],
     drive_row: NDArray[np.complex128],
-) -> NDArray[np.float64]:
-    """Pack the per-instance polynomials into the kernel's layout, shape (N, P+2, 6, 8).
+    row_scale: NDArray[np.float64],
+    column_scale: NDArray[np.float64],
+) -> float:
+    """The largest scaled coefficient that ``layout`` leaves out (rounding-sized if parity holds)."""
+    kept = np.zeros((layout.degree + 2, 6, 8), dtype=bool)
+    for order, j, row in layout.entries:
+        kept[order, j, row] = True  # order −1 (Euler) lands on the last index
+    full = np.zeros((transition.shape[0], layout.degree + 2, 6, 8))
+    full[:, : layout.degree + 1, :, :4] = np.swapaxes(transition, 2, 3)
+    full[:, : layout.degree + 1, :, 4] = sense_row.real
+    full[:, : layout.degree + 1, :, 5] = sense_row.imag
+    full[:, : layout.degree + 1, :, 6] = drive_row.real
+    full[:, : layout.degree + 1, :, 7] = drive_row.imag
+    full[:, -1, :, :4] = np.swapaxes(euler_transition, 1, 2)
+    scaled = np.abs(full) * column_scale[:, None, :, None] * row_scale[:, None, None, :]
+    return float(np.max(np.where(kept[None], 0.0, scaled), initial=0.0))
 
-    Index [i, o, j, r]: order o of u (o = P+1 is the Euler term, weighted by Ω' instead of u^o), state
-    column j, output row r = the four new state components, then Re/Im of the sense and drive
-    functionals. Rows last and contiguous so that one step is 36 eight-wide multiply-adds.
+
+def kernel_cache_dir() -> Path:
+    """Where generated kernels (and numba's machine code for them) live.
+
+    ``$GYRO_SIM_KERNEL_CACHE`` if set, else ``$XDG_CACHE_HOME/gyro_sim/kernels`` (default ``~/.cache``),
+    else a per-user directory under the system temporary directory if that is not writable.
     """
-    n, orders = transition.shape[:2]
-    packed = np.zeros((n, orders + 1, 6, 8))
-    packed[:, :orders, :, :4] = np.swapaxes(transition, 2, 3)
-    packed[:, :orders, :, 4] = sense_row.real
-    packed[:, :orders, :, 5] = sense_row.imag
-    packed[:, :orders, :, 6] = drive_row.real
-    packed[:, :orders, :, 7] = drive_row.imag
-    packed[:, orders, :, :4] = np.swapaxes(euler_transition, 1, 2)
-    return packed
+    configured = os.environ.get(KERNEL_CACHE_ENV)
+    if configured:
+        candidates = [Path(configured)]
+    else:
+        home_cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+        candidates = [home_cache / "gyro_sim" / "kernels"]
+    candidates.append(Path(tempfile.gettempdir()) / f"gyro_sim-kernels-{os.getuid()}")
+    for candidate in candidates:
+        try:
+            candidate.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            continue
+        if os.access(candidate, os.W_OK):
+            return candidate
+    raise OSError(f"no writable directory for generated kernels among {[str(c) for c in candidates]}")
 
 
-@njit(cache=True, parallel=True, fastmath={"contract"})
-def advance_kernel(
-    step_map: NDArray[np.float64],
-    drive_rotation: NDArray[np.float64],
-    state: NDArray[np.float64],
-    oscillator: NDArray[np.float64],
-    filter_state: NDArray[np.complex128],
-    sos: NDArray[np.float64],
-    base_rate: NDArray[np.float64],
-    base_rate_dot: NDArray[np.float64],
-    rate_bias: NDArray[np.float64],
-    drift_coefficient: NDArray[np.float64],
-    drift_exponent: NDArray[np.float64],
-    noise_scale: NDArray[np.float64],
-    keys: NDArray[np.uint64],
-    step_index0: int,
-    step: float,
-    rate_range: float,
-    decimation: int,
-    nominal_scale_factor: complex,
-    ratio_scale_factor: NDArray[np.complex128],
-    ratio_at_rest: NDArray[np.complex128],
-    out_raw_rate: NDArray[np.float64],
-    out_rate: NDArray[np.float64],
-    out_quadrature: NDArray[np.float64],
-    out_sense: NDArray[np.complex128],
-    out_drive: NDArray[np.complex128],
-    out_sense_filtered: NDArray[np.complex128],
-    out_drive_filtered: NDArray[np.complex128],
-    out_rate_felt: NDArray[np.float64],
-    carrier: NDArray[np.float64],
-    saturation_count: NDArray[np.int64],
-) -> None:
-    """Advance every instance by ``base_rate.shape[1]`` steps of length ``step``, in place.
+_loaded: dict[str, Callable[..., None]] = {}
+_load_lock = threading.Lock()
 
-    Shapes: N instances, K steps, K/decimation output samples. step_map (N, P+2, 6, 8) from
-    :func:`pack_step_map`; drive_rotation (N, 2, 2); state (N, 4) and oscillator (N, 2) = (sin, cos) of
-    the drive phase, updated; filter_state (N, 4) complex, the biquad's two delays for sense and drive,
-    updated; sos (6,) one biquad section b0 b1 b2 a0 a1 a2 with a0 = 1; base_rate and base_rate_dot
-    (1 or N, K) [rad/s, rad/s²] at step midpoints; rate_bias, drift_coefficient [rad/s], drift_exponent
-    [1/s], noise_scale (σ2/√h, rad/s) and keys (N,); step_index0 is the global index of the first step
-    (time origin of the drift, counter of the noise). Outputs per output sample (N, K/decimation): mean
-    demodulated sense and drive phasors over the output period, low-passed phasors at its end, mean felt
-    rate; and from them the raw rate (over the complex nominal sense scale factor), the calibrated rate
-    and the quadrature (from the instance's ratio scale factor and ratio at rest, shape (N,) complex).
-    carrier (N, 2, K) receives the drive and sense pick-offs at each step start, or is (N, 2, 0).
+
+def load_kernel(layout: MapLayout) -> Callable[..., None]:
+    """The compiled ``advance_blocks`` for ``layout``: generated source, imported from the cache directory.
+
+    The file name carries a digest of the source and of :mod:`~gyro_sim.core.random_streams` and
+    :mod:`~gyro_sim.core.simd`, which the kernel inlines, so a changed template or noise generator
+    never meets stale machine code.
     """
-    n = state.shape[0]
-    n_orders = step_map.shape[1] - 1
-    n_steps = base_rate.shape[1]
-    shared_rate = base_rate.shape[0] == 1
-    record_carrier = carrier.shape[2] > 0
-    inv_range = 1.0 / rate_range
-    b0, b1, b2, a1, a2 = sos[0], sos[1], sos[2], sos[4], sos[5]
-    inv_decimation = 1.0 / decimation
-    nominal_conj = nominal_scale_factor.conjugate()
-    inv_nominal = 1.0 / abs(nominal_scale_factor)
-    for i in prange(n):
-        coefficients = step_map[i]
-        x0 = state[i, 0]
-        x1 = state[i, 1]
-        x2 = state[i, 2]
-        x3 = state[i, 3]
-        x4 = oscillator[i, 0]
-        x5 = oscillator[i, 1]
-        r00 = drive_rotation[i, 0, 0]
-        r01 = drive_rotation[i, 0, 1]
-        r10 = drive_rotation[i, 1, 0]
-        r11 = drive_rotation[i, 1, 1]
-        ws1 = filter_state[i, 0]
-        ws2 = filter_state[i, 1]
-        wd1 = filter_state[i, 2]
-        wd2 = filter_state[i, 3]
-        row = np.int64(0) if shared_rate else np.int64(i)
-        sf_conj = ratio_scale_factor[i].conjugate()
-        inv_sf_sq = 1.0 / (abs(ratio_scale_factor[i]) ** 2)
-        rest = ratio_at_rest[i]
-        noisy = noise_scale[i] != 0.0
-        drifting = drift_coefficient[i] != 0.0
-        spare = 0.0
-        sum_sense = 0.0j
-        sum_drive = 0.0j
-        sum_rate = 0.0
-        pending = 0
-        m = 0
-        for k in range(n_steps):
-            index = step_index0 + k
-            omega = base_rate[row, k] + rate_bias[i]
-            if drifting:
-                omega += drift_coefficient[i] * (math.exp(drift_exponent[i] * (index + 0.5) * step) - 1.0)
-            if noisy:
-                # Box-Muller gives a pair per two consecutive indices: reuse the second within a call.
-                if (index & 1) == 0 or k == 0:
-                    first, second = _normal_pair(keys[i], np.int64(index))
-                    omega += noise_scale[i] * (first if (index & 1) == 0 else second)
-                    spare = second
-                else:
-                    omega += noise_scale[i] * spare
-            if omega > rate_range:
-                omega = rate_range
-                saturation_count[i] += 1
-            elif omega < -rate_range:
-                omega = -rate_range
-                saturation_count[i] += 1
-            u = omega * inv_range
-            omega_dot = base_rate_dot[row, k]
-            if record_carrier:
-                carrier[i, 0, k] = x0
-                carrier[i, 1, k] = x1
+    source = layout.source()
+    streams = Path(random_streams.__file__).read_bytes() + Path(simd.__file__).read_bytes()
+    digest = hashlib.sha256(source.encode() + streams + str(KERNEL_VERSION).encode()).hexdigest()[:20]
+    with _load_lock:
+        kernel = _loaded.get(digest)
+        if kernel is not None:
+            return kernel
+        directory = kernel_cache_dir()
+        path = directory / f"lanes_{layout.name}_{digest}.py"
+        if not path.exists() or path.read_text() != source:
+            # Write then rename: a concurrent process sees either no file or the whole file.
+            handle, temporary = tempfile.mkstemp(dir=directory, suffix=".tmp")
+            with os.fdopen(handle, "w") as stream:
+                stream.write(source)
+            os.replace(temporary, path)
+        module = _import_file(f"gyro_sim_lanes_{digest}", path)
+        kernel = module.advance_blocks
+        _loaded[digest] = kernel
+        return kernel
 
-            # One pass gives the new state and this step's demodulation integrals: rows of the packed
-            # map weighted by u^o·x_j (and Ω'·x_j for the Euler term).
-            # Scalar accumulators and state: the compiler keeps them in registers (arrays would alias
-            # step_map and be reloaded on every multiply-add).
-            acc0 = acc1 = acc2 = acc3 = acc4 = acc5 = acc6 = acc7 = 0.0
-            power = 1.0
-            for o in range(n_orders + 1):
-                if o == n_orders:
-                    power = omega_dot
-                    if power == 0.0:
-                        break
-                w0 = power * x0
-                w1 = power * x1
-                w2 = power * x2
-                w3 = power * x3
-                w4 = power * x4
-                w5 = power * x5
-                c = coefficients[o]
-                acc0 += c[0, 0] * w0 + c[1, 0] * w1 + c[2, 0] * w2 + c[3, 0] * w3 + c[4, 0] * w4 + c[5, 0] * w5
-                acc1 += c[0, 1] * w0 + c[1, 1] * w1 + c[2, 1] * w2 + c[3, 1] * w3 + c[4, 1] * w4 + c[5, 1] * w5
-                acc2 += c[0, 2] * w0 + c[1, 2] * w1 + c[2, 2] * w2 + c[3, 2] * w3 + c[4, 2] * w4 + c[5, 2] * w5
-                acc3 += c[0, 3] * w0 + c[1, 3] * w1 + c[2, 3] * w2 + c[3, 3] * w3 + c[4, 3] * w4 + c[5, 3] * w5
-                acc4 += c[0, 4] * w0 + c[1, 4] * w1 + c[2, 4] * w2 + c[3, 4] * w3 + c[4, 4] * w4 + c[5, 4] * w5
-                acc5 += c[0, 5] * w0 + c[1, 5] * w1 + c[2, 5] * w2 + c[3, 5] * w3 + c[4, 5] * w4 + c[5, 5] * w5
-                acc6 += c[0, 6] * w0 + c[1, 6] * w1 + c[2, 6] * w2 + c[3, 6] * w3 + c[4, 6] * w4 + c[5, 6] * w5
-                acc7 += c[0, 7] * w0 + c[1, 7] * w1 + c[2, 7] * w2 + c[3, 7] * w3 + c[4, 7] * w4 + c[5, 7] * w5
-                power *= u
-            # The integrals are referred to the drive phase at the step start: multiply by exp(−iωd·t_k).
-            phase = complex(x5, -x4)
-            zs = phase * complex(acc4, acc5)
-            zd = phase * complex(acc6, acc7)
 
-            # Second-order low-pass (transposed direct form II), state carried across calls.
-            ys = b0 * zs + ws1
-            ws1 = b1 * zs - a1 * ys + ws2
-            ws2 = b2 * zs - a2 * ys
-            yd = b0 * zd + wd1
-            wd1 = b1 * zd - a1 * yd + wd2
-            wd2 = b2 * zd - a2 * yd
-            sum_sense += zs
-            sum_drive += zd
-            sum_rate += omega
-            pending += 1
-            if pending == decimation:
-                pending = 0
-                out_sense[i, m] = sum_sense * inv_decimation
-                out_drive[i, m] = sum_drive * inv_decimation
-                out_rate_felt[i, m] = sum_rate * inv_decimation
-                out_sense_filtered[i, m] = ys
-                out_drive_filtered[i, m] = yd
-                # Rate estimates, as in gyro_sim.core.demodulation (raw_rate, calibrated_rate,
-                # quadrature_rate), inlined because they cost more than the step in numpy.
-                mean_sense = sum_sense * inv_decimation
-                projection = (mean_sense * nominal_conj).real
-                magnitude = math.sqrt(mean_sense.real**2 + mean_sense.imag**2) * inv_nominal
-                out_raw_rate[i, m] = magnitude if projection >= 0.0 else -magnitude
-                # ys/yd as ys·conj(yd)/|yd|²: one real division instead of a guarded complex one.
-                drive_power = yd.real * yd.real + yd.imag * yd.imag
-                # Before the drive has moved at all (the very first step from rest) there is no ratio.
-                ratio = ys * yd.conjugate() * (1.0 / drive_power) if drive_power > 0.0 else rest
-                out_rate[i, m] = ((ratio - rest) * sf_conj).real * inv_sf_sq
-                out_quadrature[i, m] = (ratio * sf_conj).imag * inv_sf_sq
-                sum_sense = 0.0j
-                sum_drive = 0.0j
-                sum_rate = 0.0
-                m += 1
-
-            s_next = r00 * x4 + r01 * x5
-            c_next = r10 * x4 + r11 * x5
-            x0 = acc0
-            x1 = acc1
-            x2 = acc2
-            x3 = acc3
-            x4 = s_next
-            x5 = c_next
-            if (index + 1) % _RENORMALISE_EVERY == 0:
-                # Keep the drive oscillator on the unit circle (rounding drifts its amplitude); tied to
-                # the global step index so that chunking a run differently changes no bit.
-                norm = math.sqrt(x4 * x4 + x5 * x5)
-                x4 /= norm
-                x5 /= norm
-        state[i, 0] = x0
-        state[i, 1] = x1
-        state[i, 2] = x2
-        state[i, 3] = x3
-        oscillator[i, 0] = x4
-        oscillator[i, 1] = x5
-        filter_state[i, 0] = ws1
-        filter_state[i, 1] = ws2
-        filter_state[i, 2] = wd1
-        filter_state[i, 3] = wd2
+def _import_file(name: str, path: Path) -> ModuleType:
+    spec = importlib.util.spec_from_file_location(name, path)
+    if spec is None or spec.loader is None:
+        raise ImportError(f"cannot import generated kernel {path}")
+    module = importlib.util.module_from_spec(spec)
+    # numba's cache re-imports the defining module by name when it loads the machine code.
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
