@@ -7,7 +7,8 @@ per-instance randomised parameters (frequency mismatch and sense Q drawn per ins
 noise on), returning the calibrated rate only (the Monte Carlo case) and all eight outputs; the same
 thesis case with solve_ivp RK45 at rtol 1e-6 (the thesis' ode45) and with the thesis' fixed-step RK4;
 the error of each against a DOP853 reference (rtol 1e-10) computed in the same run; the speed and error
-ratios; memory per instance; and whether each target of the core issue is met.
+ratios; memory per instance; and whether each target of the core issue is met. Throughput is the
+median over calls of 100 ms of output each (the machines are shared: the median ignores preempted calls).
 
 Usage: .venv/bin/python scripts/bench_core.py [--quick]
 """
@@ -42,26 +43,29 @@ def population(count: int, noise: bool = True) -> Population:
 def throughput(
     count: int, decimation: int, min_wall: float, max_sim: float, outputs: tuple[str, ...] | None
 ) -> tuple[float, float, float, str]:
-    """(setup seconds, RTF, bytes of working memory per instance, kernel layout) for count instances."""
+    """(setup seconds, RTF, bytes of working memory per instance, kernel layout) for count instances.
+
+    The RTF is the simulated time of one call over the median wall time of the calls: the machines are
+    shared, and the median ignores the calls another job preempted.
+    """
     start = time.perf_counter()
     sim = GyroSimulator(population(count), output_rate=1000.0, decimation=decimation)
     setup = time.perf_counter() - start
-    # About a million output values per call (10 ms of 1 kHz output at 100,000 instances): the node
-    # advances a few milliseconds per tick, and bigger arrays only add page faults.
-    chunk = max(1, min(100, round(1e6 / count)))
+    # 100 ms of output per call at 1 kHz (fewer samples at carrier steps, to bound the call length).
+    chunk = max(1, min(100, round(5e6 / (count * decimation))))
     profile = ThesisRamp()
     sim.advance(chunk, profile, outputs=outputs)  # JIT (or load the cached kernel)
-    simulated = 0.0
+    walls = []
     start = time.perf_counter()
-    while (time.perf_counter() - start < min_wall) and simulated < max_sim:
+    while (time.perf_counter() - start < min_wall and len(walls) * chunk / 1000.0 < max_sim) or len(walls) < 5:
+        call = time.perf_counter()
         sim.advance(chunk, profile, outputs=outputs)
-        simulated += chunk / 1000.0
-    wall = time.perf_counter() - start
+        walls.append(time.perf_counter() - call)
     layout = sim._blocks.layout.name
     per_instance = sim.state_bytes / count
     del sim
     gc.collect()
-    return setup, simulated / wall, per_instance, layout
+    return setup, (chunk / 1000.0) / float(np.median(walls)), per_instance, layout
 
 
 def amplitude(times: np.ndarray, signal: np.ndarray) -> float:
