@@ -24,7 +24,7 @@ from gyro_sim.core.random_streams import _log_unit, _sincos_turns
 from gyro_sim.core.rate_profiles import SinusoidalRate, ThesisRamp
 from gyro_sim.core.resonators import state_space
 from gyro_sim.core.simulator import OUTPUTS, RATE_OUTPUTS, GyroSimulator
-from gyro_sim.core.stepping import KERNEL_CACHE_ENV, MapLayout, kernel_cache_dir, parity_mask
+from gyro_sim.core.stepping import KERNEL_CACHE_ENV, MapLayout, kernel_cache_dir, rate_parity_holds
 
 MASS_SPRING_SPREAD = [
     Uncertainty("frequency_mismatch", 1e-4, 1e-4),
@@ -40,10 +40,10 @@ def _population(model: str, count: int = 11, **fixed: float) -> Population:
 
 
 def test_parity_holds_for_aligned_gyroscopes_only() -> None:
-    assert parity_mask(state_space("mass_spring", count=3))
-    assert parity_mask(state_space("ring", count=3, mass_mismatch=1e-4))
+    assert rate_parity_holds(state_space("mass_spring", count=3))
+    assert rate_parity_holds(state_space("ring", count=3, mass_mismatch=1e-4))
     # Principal axes away from the electrodes couple the axes at rest: no symmetry, the dense map.
-    assert not parity_mask(state_space("ring", count=3, mass_mismatch=1e-4, principal_axis_angle=0.1))
+    assert not rate_parity_holds(state_space("ring", count=3, mass_mismatch=1e-4, principal_axis_angle=0.1))
     parity, dense = MapLayout(4, True).entries, MapLayout(4, False).entries
     assert set(parity) < set(dense) and 2 * len(parity) == len(dense)
 

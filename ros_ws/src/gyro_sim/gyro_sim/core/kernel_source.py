@@ -5,7 +5,7 @@ SIMD width is a loop over the eight lanes of a block whose body is straight-line
 flat array at constant offsets. Then LLVM's loop vectoriser needs no run-time alias checks (which it
 refuses for loops this short) and keeps every accumulator in a register. The polynomial orders and the
 map entries that are structurally zero (the parity of an aligned gyroscope, see
-:func:`gyro_sim.core.stepping.parity_mask`) are therefore spelled out in the source: one kernel per
+:func:`gyro_sim.core.stepping.rate_parity_holds`) are therefore spelled out in the source: one kernel per
 layout, compiled once and cached on disk by numba.
 
 The kernel advances every block of eight instances by K steps: per step, the felt rate (input, bias,

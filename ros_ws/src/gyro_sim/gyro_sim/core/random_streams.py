@@ -31,6 +31,11 @@ _SQRT2 = math.sqrt(2.0)
 _LN2_HI = 6.93147180369123816490e-01  # ln 2 split so that e·_LN2_HI is exact for |e| < 2^11
 _LN2_LO = 1.90821492927058770002e-10
 _HALF_PI = 0.5 * math.pi
+# Series coefficients, highest power first (Horner): 2·atanh(s)/(2s) = Σ z^k/(2k+1) in z = s², k ≤ 11;
+# (x − sin x)/x³ = Σ (−1)^k x^2k/(2k+3)!, k ≤ 7; (1 − cos x)/x² = Σ (−1)^k x^2k/(2k+2)!, k ≤ 8.
+_ATANH_SERIES = tuple(1.0 / (2 * k + 1) for k in range(11, 0, -1))
+_SIN_SERIES = tuple((-1.0) ** k / math.factorial(2 * k + 3) for k in range(7, -1, -1))
+_COS_SERIES = tuple((-1.0) ** k / math.factorial(2 * k + 2) for k in range(8, -1, -1))
 
 
 @njit(cache=True, inline="always")
@@ -38,6 +43,14 @@ def _mix64(z: np.uint64) -> np.uint64:
     z = (z ^ (z >> np.uint64(30))) * _MIX1
     z = (z ^ (z >> np.uint64(27))) * _MIX2
     return z ^ (z >> np.uint64(31))
+
+
+@njit(cache=True, inline="always")
+def _horner(x: float, coefficients: tuple[float, ...]) -> float:
+    acc = 0.0
+    for c in coefficients:
+        acc = acc * x + c
+    return acc
 
 
 @njit(cache=True, inline="always")
@@ -52,17 +65,7 @@ def _log_unit(u: float) -> float:
     s = (m - 1.0) / (m + 1.0)  # |s| ≤ 0.1716
     z = s * s
     # 2·atanh(s) = 2s·Σ z^k/(2k+1); the terms beyond z^11 are below 1e-18 of the sum.
-    series = 1.0 / 23.0
-    series = series * z + 1.0 / 21.0
-    series = series * z + 1.0 / 19.0
-    series = series * z + 1.0 / 17.0
-    series = series * z + 1.0 / 15.0
-    series = series * z + 1.0 / 13.0
-    series = series * z + 1.0 / 11.0
-    series = series * z + 1.0 / 9.0
-    series = series * z + 1.0 / 7.0
-    series = series * z + 1.0 / 5.0
-    series = series * z + 1.0 / 3.0
+    series = _horner(z, _ATANH_SERIES)
     log_m = 2.0 * s + 2.0 * s * z * series
     e = float(exponent)
     return e * _LN2_HI + (log_m + e * _LN2_LO)
@@ -76,24 +79,9 @@ def _sincos_turns(t: float) -> tuple[float, float]:
     x = (four_t - float(quadrant)) * _HALF_PI
     x2 = x * x
     # Taylor terms through x^17 and x^18: the first neglected one is below 1.2e-19 at |x| = π/4.
-    sin_p = -1.0 / 355687428096000.0
-    sin_p = sin_p * x2 + 1.0 / 1307674368000.0
-    sin_p = sin_p * x2 - 1.0 / 6227020800.0
-    sin_p = sin_p * x2 + 1.0 / 39916800.0
-    sin_p = sin_p * x2 - 1.0 / 362880.0
-    sin_p = sin_p * x2 + 1.0 / 5040.0
-    sin_p = sin_p * x2 - 1.0 / 120.0
-    sin_p = sin_p * x2 + 1.0 / 6.0
+    sin_p = _horner(x2, _SIN_SERIES)
     sin_x = x - x * x2 * sin_p  # x − x³/3! + x⁵/5! − …
-    cos_p = 1.0 / 6402373705728000.0
-    cos_p = cos_p * x2 - 1.0 / 20922789888000.0
-    cos_p = cos_p * x2 + 1.0 / 87178291200.0
-    cos_p = cos_p * x2 - 1.0 / 479001600.0
-    cos_p = cos_p * x2 + 1.0 / 3628800.0
-    cos_p = cos_p * x2 - 1.0 / 40320.0
-    cos_p = cos_p * x2 + 1.0 / 720.0
-    cos_p = cos_p * x2 - 1.0 / 24.0
-    cos_p = cos_p * x2 + 0.5
+    cos_p = _horner(x2, _COS_SERIES)
     cos_x = 1.0 - x2 * cos_p
     # Quadrant q: sin(qπ/2 + x), cos(qπ/2 + x) from sin x, cos x by a swap and signs (selects, no branches).
     swap = (quadrant & 1) == 1

@@ -21,7 +21,7 @@ from gyro_sim.core.parameters import DRIFT_NOISE_SPECS, check_count, check_range
 from gyro_sim.core.population import Population
 from gyro_sim.core.rate_profiles import RateProfile
 from gyro_sim.core.resonators import GyroStateSpace, state_space, validate_batch
-from gyro_sim.core.stepping import ROWS, LaneBlocks, MapLayout, dropped_map_size, load_kernel, parity_mask
+from gyro_sim.core.stepping import ROWS, LaneBlocks, MapLayout, dropped_map_size, load_kernel, rate_parity_holds
 
 __all__ = ["DEFAULT_RATE_RANGE", "OUTPUTS", "RATE_OUTPUTS", "GyroOutput", "GyroSimulator"]
 
@@ -196,7 +196,7 @@ class GyroSimulator:
             ss, self.step, self.rate_range, tolerance=self.tolerance, degree=start
         )
         d = self.discrete
-        layout = MapLayout(d.degree, self.exploit_parity and parity_mask(ss))
+        layout = MapLayout(d.degree, self.exploit_parity and rate_parity_holds(ss))
         if layout.parity:
             # The skipped entries are zero by symmetry; their computed values must be rounding noise.
             rows, cols = state_scaling(ss)

@@ -8,7 +8,7 @@ instance 0 and are never returned.
 
 Parity. For an aligned gyroscope (no coupling between the axes other than through Ω) the equations are
 unchanged by Ω → −Ω together with a sign flip of the sense axis, so an entry of order o of the map is zero
-unless the parities of its row and column and (−1)^o multiply to +1. :func:`parity_mask` checks that
+unless the parities of its row and column and (−1)^o multiply to +1. :func:`rate_parity_holds` checks that
 symmetry on the matrices; the kernel then skips those entries (half of them), exactly.
 
 The kernel itself is generated per layout (:mod:`gyro_sim.core.kernel_source`), written to a cache
@@ -46,7 +46,7 @@ __all__ = [
     "MapLayout",
     "kernel_cache_dir",
     "load_kernel",
-    "parity_mask",
+    "rate_parity_holds",
     "standard_normals",
 ]
 
@@ -114,7 +114,7 @@ class MapLayout:
         return kernel_source(self.name, self.entries, ROWS, self.map_start, self.parity, RENORMALISE_EVERY)
 
 
-def parity_mask_holds(
+def _symmetric_under_rate_reversal(
     a0: NDArray[np.float64],
     a_rate: NDArray[np.float64],
     a_rate_sq: NDArray[np.float64],
@@ -143,11 +143,11 @@ def parity_mask_holds(
     )
 
 
-def parity_mask(ss: GyroStateSpace) -> bool:
-    """:func:`parity_mask_holds` for a state space, with its pick-offs (drive even, sense odd)."""
+def rate_parity_holds(ss: GyroStateSpace) -> bool:
+    """:func:`_symmetric_under_rate_reversal` for a state space, with its pick-offs (drive even, sense odd)."""
     s = np.array(STATE_PARITY[:4], dtype=np.float64)
     pickoffs_ok = not np.any(ss.drive_pickoff * (1 - s)) and not np.any(ss.sense_pickoff * (1 + s))
-    return pickoffs_ok and parity_mask_holds(ss.a0, ss.a_rate, ss.a_rate_sq, ss.a_rate_dot, ss.force_input)
+    return pickoffs_ok and _symmetric_under_rate_reversal(ss.a0, ss.a_rate, ss.a_rate_sq, ss.a_rate_dot, ss.force_input)
 
 
 class LaneBlocks:
