@@ -119,6 +119,7 @@ def advance_blocks(
     want_drive_filtered = out_drive_filtered.shape[1] > 0
     inv_range = 1.0 / rate_range
     inv_decimation = 1.0 / decimation
+    first_sample = step_index0 // decimation  # step_index0 is a whole number of output samples
     lp_b0 = sos[0]  # the Butterworth section (its a0 is 1)
     lp_b1 = sos[1]
     lp_b2 = sos[2]
@@ -138,9 +139,10 @@ def advance_blocks(
         m = 0
         for k in range(n_steps):
             index = step_index0 + k
-            if noisy and (index % decimation == 0 or k == 0):
+            if noisy and pending == 0:
                 # One normal per output sample (the noise is held over the output period), two per pair.
-                sample = index // decimation
+                # Calls start on a sample boundary, so the sample index is a count, not a division.
+                sample = first_sample + m
                 if (sample & 1) == 0 or k == 0:
                     pair = np.uint64(sample >> 1)
                     odd = (sample & 1) == 1
@@ -181,13 +183,19 @@ def advance_blocks(
             if pending == decimation:
                 pending = 0
                 for lane in range(8):
+                    # Means over the output period; the sums restart in the same pass.
                     ms_re = {sum_zs_re} * inv_decimation
                     ms_im = {sum_zs_im} * inv_decimation
-                    {sum_zs_re} = ms_re
-                    {sum_zs_im} = ms_im
-                    {sum_zd_re} = {sum_zd_re} * inv_decimation
-                    {sum_zd_im} = {sum_zd_im} * inv_decimation
-                    {sum_rate} = {sum_rate} * inv_decimation
+                    {mean_zs_re} = ms_re
+                    {mean_zs_im} = ms_im
+                    {mean_zd_re} = {sum_zd_re} * inv_decimation
+                    {mean_zd_im} = {sum_zd_im} * inv_decimation
+                    {mean_rate} = {sum_rate} * inv_decimation
+                    {sum_zs_re} = 0.0
+                    {sum_zs_im} = 0.0
+                    {sum_zd_re} = 0.0
+                    {sum_zd_im} = 0.0
+                    {sum_rate} = 0.0
                     # Rates as in gyro_sim.core.demodulation (raw_rate, calibrated_rate, quadrature_rate).
                     projection = ms_re * nominal_re + ms_im * nominal_im
                     magnitude = math.sqrt(ms_re * ms_re + ms_im * ms_im) * inv_nominal
@@ -208,30 +216,30 @@ def advance_blocks(
                     {out_quad} = (ratio_im * {sf_re} - ratio_re * {sf_im}) * {inv_sf_sq}
                 # Only the outputs asked for (an array of zero columns is not written): at 1 kHz and many
                 # instances the memory traffic of every output costs more than the physics.
-                for lane in range(lanes):
-                    i = first + lane
-                    if want_raw:
-                        out_raw[i, m] = {out_raw}
-                    if want_rate:
-                        out_rate[i, m] = {out_rate}
-                    if want_quad:
-                        out_quad[i, m] = {out_quad}
-                    if want_felt:
-                        out_felt[i, m] = {sum_rate}
-                    if want_sense:
-                        out_sense[i, m] = complex({sum_zs_re}, {sum_zs_im})
-                    if want_drive:
-                        out_drive[i, m] = complex({sum_zd_re}, {sum_zd_im})
-                    if want_sense_filtered:
-                        out_sense_filtered[i, m] = complex({y_zs_re}, {y_zs_im})
-                    if want_drive_filtered:
-                        out_drive_filtered[i, m] = complex({y_zd_re}, {y_zd_im})
-                for lane in range(8):
-                    {sum_zs_re} = 0.0
-                    {sum_zs_im} = 0.0
-                    {sum_zd_re} = 0.0
-                    {sum_zd_im} = 0.0
-                    {sum_rate} = 0.0
+                if want_raw:
+                    for lane in range(lanes):
+                        out_raw[first + lane, m] = {out_raw}
+                if want_rate:
+                    for lane in range(lanes):
+                        out_rate[first + lane, m] = {out_rate}
+                if want_quad:
+                    for lane in range(lanes):
+                        out_quad[first + lane, m] = {out_quad}
+                if want_felt:
+                    for lane in range(lanes):
+                        out_felt[first + lane, m] = {mean_rate}
+                if want_sense:
+                    for lane in range(lanes):
+                        out_sense[first + lane, m] = complex({mean_zs_re}, {mean_zs_im})
+                if want_drive:
+                    for lane in range(lanes):
+                        out_drive[first + lane, m] = complex({mean_zd_re}, {mean_zd_im})
+                if want_sense_filtered:
+                    for lane in range(lanes):
+                        out_sense_filtered[first + lane, m] = complex({y_zs_re}, {y_zs_im})
+                if want_drive_filtered:
+                    for lane in range(lanes):
+                        out_drive_filtered[first + lane, m] = complex({y_zd_re}, {y_zd_im})
                 m += 1
             if (index + 1) % RENORMALISE_EVERY == 0:
                 # Keep the drive oscillator on the unit circle (rounding drifts its amplitude); tied to

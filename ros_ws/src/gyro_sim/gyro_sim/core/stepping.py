@@ -65,6 +65,8 @@ _FIXED_ROWS = (
     "y_zs_re", "y_zs_im", "y_zd_re", "y_zd_im",
     # sums over the current output period (the means at a sample's end)
     "sum_zs_re", "sum_zs_im", "sum_zd_re", "sum_zd_im", "sum_rate",
+    # their means at the end of the last output period
+    "mean_zs_re", "mean_zs_im", "mean_zd_re", "mean_zd_im", "mean_rate",
     # per-instance constants
     "bias", "noise_scale", "drift_c", "drift_a", "sf_re", "sf_im", "inv_sf_sq", "rest_re", "rest_im", "key",
     # scratch: the held noise normal and its pair, drift, per-instance input rate, saturation count
