@@ -139,3 +139,20 @@ def test_generated_kernels_live_in_the_cache_directory(tmp_path: Path) -> None:
     second = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True)
     assert first.stdout == second.stdout and math.isfinite(float(first.stdout))
     assert kernel_cache_dir().is_dir()
+
+
+def test_drift_noise_updates_reach_the_kernel_and_bad_ones_change_nothing() -> None:
+    fixed = {"drift_coefficient": 0.0, "rate_noise_density": 0.0, "rate_bias": 0.0}
+    sim = GyroSimulator(Population.draw("mass_spring", 3, seed=7, fixed=fixed))
+    before = sim.advance(5, SinusoidalRate(0.0, 1.0), outputs=("felt_rate",)).felt_rate
+    np.testing.assert_array_equal(before, 0.0)
+    sim.update_drift_noise({"rate_bias": [0.1, 0.2, 0.3]})
+    after = sim.advance(5, SinusoidalRate(0.0, 1.0), outputs=("felt_rate",)).felt_rate
+    np.testing.assert_allclose(after, np.array([[0.1], [0.2], [0.3]]) * np.ones((1, 5)), rtol=1e-15)
+    with pytest.raises(ValueError, match="rate_noise_density"):
+        sim.update_drift_noise({"rate_noise_density": -1.0})
+    with pytest.raises(ValueError, match="unknown drift/noise parameter"):
+        sim.update_drift_noise({"noise": 1.0})
+    assert sim.drift_noise["rate_noise_density"].tolist() == [0.0, 0.0, 0.0]
+    again = sim.advance(5, SinusoidalRate(0.0, 1.0), outputs=("felt_rate",)).felt_rate
+    np.testing.assert_allclose(again, after, rtol=1e-15)
