@@ -13,11 +13,11 @@ import scipy.stats
 from gyro_sim.core.demodulation import peak_pick, rate_response
 from gyro_sim.core.parameters import MassSpringParameters, RingParameters, ring_from_geometry
 from gyro_sim.core.population import Population, Uncertainty, unit_samples
+from gyro_sim.core.random_streams import standard_normals
 from gyro_sim.core.rate_profiles import ConstantRate, SampledRate, ThesisRamp, profile_from_mapping
 from gyro_sim.core.reference import rk4_fixed_step
 from gyro_sim.core.resonators import mass_spring_state_space, ring_state_space
 from gyro_sim.core.simulator import GyroSimulator
-from gyro_sim.core.stepping import standard_normals
 
 DENSITY = 0.002  # (rad/s)/√Hz
 BAND = (0.5, 3.0)  # Hz: well inside every configuration's bandwidth and below every Nyquist frequency

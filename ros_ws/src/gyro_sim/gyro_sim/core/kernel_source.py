@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-__all__ = ["kernel_source"]
+__all__ = ["EULER_ORDER", "kernel_source"]
 
 _INDENT = " " * 20  # the body of "for lane in range(8):" in the template
 
@@ -42,7 +42,7 @@ def _step_body(entries: Sequence[tuple[int, int, int]], rows: dict[str, int], ma
         lines.append(f"e = dot_k + {r['base_dot']}")
     degree = max(o for o, _, _ in entries)
     started: set[int] = set()
-    weights = [(o, "" if o == 0 else "p") for o in range(degree + 1)] + ([(_EULER, "e")] if euler else [])
+    weights = [(o, "" if o == 0 else "p") for o in range(degree + 1)] + ([(EULER_ORDER, "e")] if euler else [])
     for o, weight in weights:
         if o == 1:
             lines.append("p = u")
@@ -82,7 +82,7 @@ def _step_body(entries: Sequence[tuple[int, int, int]], rows: dict[str, int], ma
     return "\n".join(_INDENT + line for line in lines)
 
 
-_EULER = -1  # order index of the Euler (Ω') entries in a layout
+EULER_ORDER = -1  # order index of the Euler (Ω') entries in a layout
 
 
 _TEMPLATE = '''\
@@ -262,11 +262,11 @@ def kernel_source(
     """Python source of ``advance_blocks`` for the map ``entries`` (order, state column, output row).
 
     ``rows`` names the fixed rows of a block (offsets in units of eight lanes); the map entries follow
-    from row ``map_start`` on, in the order given. Order :data:`_EULER` marks the Ω' entries.
+    from row ``map_start`` on, in the order given. Order :data:`EULER_ORDER` marks the Ω' entries.
     """
     r = {key: _row(index) for key, index in rows.items()}
-    orders = {o for o, _, _ in entries if o != _EULER}
-    has_euler = any(o == _EULER for o, _, _ in entries)
+    orders = {o for o, _, _ in entries if o != EULER_ORDER}
+    has_euler = any(o == EULER_ORDER for o, _, _ in entries)
     return _TEMPLATE.format(
         layout_name=name,
         entry_count=len(entries),

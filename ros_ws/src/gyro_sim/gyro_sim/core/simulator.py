@@ -16,12 +16,19 @@ from numpy.typing import ArrayLike, NDArray
 from threadpoolctl import threadpool_limits
 
 from gyro_sim.core.demodulation import lowpass_section
-from gyro_sim.core.discretization import MIN_SAMPLES_PER_PERIOD, DiscreteGyro, discretize, state_scaling
+from gyro_sim.core.discretization import MIN_SAMPLES_PER_PERIOD, DiscreteGyro, discretize
 from gyro_sim.core.parameters import DRIFT_NOISE_SPECS, check_count, check_range
 from gyro_sim.core.population import Population
 from gyro_sim.core.rate_profiles import RateProfile
 from gyro_sim.core.resonators import GyroStateSpace, state_space, validate_batch
-from gyro_sim.core.stepping import ROWS, LaneBlocks, MapLayout, dropped_map_size, load_kernel, rate_parity_holds
+from gyro_sim.core.stepping import (
+    ROWS,
+    LaneBlocks,
+    MapLayout,
+    load_kernel,
+    rate_parity_holds,
+    skipped_coefficient_size,
+)
 
 __all__ = ["DEFAULT_RATE_RANGE", "OUTPUTS", "RATE_OUTPUTS", "GyroOutput", "GyroSimulator"]
 
@@ -197,15 +204,9 @@ class GyroSimulator:
         )
         d = self.discrete
         layout = MapLayout(d.degree, self.exploit_parity and rate_parity_holds(ss))
-        if layout.parity:
-            # The skipped entries are zero by symmetry; their computed values must be rounding noise.
-            rows, cols = state_scaling(ss)
-            row_scale = np.concatenate([rows, np.repeat(rows[:, :1], 4, axis=1)], axis=1)
-            dropped = dropped_map_size(
-                layout, d.transition, d.euler_transition, d.sense_row, d.drive_row, row_scale, cols
-            )
-            if dropped > 1e-3 * self.tolerance:
-                layout = MapLayout(d.degree, False)
+        if layout.parity and skipped_coefficient_size(layout, d, ss) > 1e-3 * self.tolerance:
+            # The skipped entries are zero by symmetry: anything but rounding noise means it does not hold.
+            layout = MapLayout(d.degree, False)
         if self._blocks is None or self._blocks.layout != layout:
             blocks = LaneBlocks(self.count, layout)
             if self._blocks is not None:
@@ -213,9 +214,7 @@ class GyroSimulator:
                     blocks.set(name, self._blocks.get(name))
             self._blocks = blocks
             self._kernel = load_kernel(layout)
-        self._blocks.set_map(d.transition, d.euler_transition, d.sense_row, d.drive_row)
-        for name, (a, b) in (("r00", (0, 0)), ("r01", (0, 1)), ("r10", (1, 0)), ("r11", (1, 1))):
-            self._blocks.set(name, d.drive_rotation[:, a, b])
+        self._blocks.set_map(d)
 
     @property
     def state(self) -> NDArray[np.float64]:

@@ -35,8 +35,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gyro_sim.core import random_streams, simd
-from gyro_sim.core.kernel_source import _EULER, kernel_source
-from gyro_sim.core.random_streams import standard_normals
+from gyro_sim.core.discretization import DiscreteGyro, state_scaling
+from gyro_sim.core.kernel_source import EULER_ORDER, kernel_source
 from gyro_sim.core.resonators import GyroStateSpace
 
 __all__ = [
@@ -46,8 +46,9 @@ __all__ = [
     "MapLayout",
     "kernel_cache_dir",
     "load_kernel",
+    "map_coefficient",
     "rate_parity_holds",
-    "standard_normals",
+    "skipped_coefficient_size",
 ]
 
 LANES = 8
@@ -91,10 +92,10 @@ class MapLayout:
     @property
     def entries(self) -> tuple[tuple[int, int, int], ...]:
         out = []
-        for order in [*range(self.degree + 1), _EULER]:
+        for order in [*range(self.degree + 1), EULER_ORDER]:
             for j in range(6):
-                for row in range(4 if order == _EULER else 8):
-                    odd = order == _EULER or order % 2 == 1
+                for row in range(4 if order == EULER_ORDER else 8):
+                    odd = order == EULER_ORDER or order % 2 == 1
                     if self.parity and STATE_PARITY[j] * OUTPUT_PARITY[row] != (-1 if odd else 1):
                         continue
                     out.append((order, j, row))
@@ -186,49 +187,43 @@ class LaneBlocks:
         """Store the noise keys' bits in the ``key`` row (the kernel reads them back as uint64)."""
         self.set("key", np.ascontiguousarray(keys, dtype=np.uint64).view(np.float64))
 
-    def set_map(
-        self,
-        transition: NDArray[np.float64],
-        euler_transition: NDArray[np.float64],
-        sense_row: NDArray[np.complex128],
-        drive_row: NDArray[np.complex128],
-    ) -> None:
-        """Write the map coefficients (shapes as in :class:`~gyro_sim.core.discretization.DiscreteGyro`)."""
-        start = self.layout.map_start
+    def set_map(self, discrete: DiscreteGyro) -> None:
+        """Write the layout's map coefficients and the drive oscillator's step from ``discrete``."""
         for k, (order, j, row) in enumerate(self.layout.entries):
-            if order == _EULER:
-                values = euler_transition[:, row, j]
-            elif row < 4:
-                values = transition[:, order, row, j]
-            else:
-                functional = sense_row if row < 6 else drive_row
-                part = functional[:, order, j]
-                values = part.real if row % 2 == 0 else part.imag
-            self._set_row(start + k, values)
+            self._set_row(self.layout.map_start + k, map_coefficient(discrete, order, j, row))
+        for name, (a, b) in (("r00", (0, 0)), ("r01", (0, 1)), ("r10", (1, 0)), ("r11", (1, 1))):
+            self.set(name, discrete.drive_rotation[:, a, b])
 
 
-def dropped_map_size(
-    layout: MapLayout,
-    transition: NDArray[np.float64],
-    euler_transition: NDArray[np.float64],
-    sense_row: NDArray[np.complex128],
-    drive_row: NDArray[np.complex128],
-    row_scale: NDArray[np.float64],
-    column_scale: NDArray[np.float64],
-) -> float:
-    """The largest scaled coefficient that ``layout`` leaves out (rounding-sized if parity holds)."""
-    kept = np.zeros((layout.degree + 2, 6, 8), dtype=bool)
-    for order, j, row in layout.entries:
-        kept[order, j, row] = True  # order −1 (Euler) lands on the last index
-    full = np.zeros((transition.shape[0], layout.degree + 2, 6, 8))
-    full[:, : layout.degree + 1, :, :4] = np.swapaxes(transition, 2, 3)
-    full[:, : layout.degree + 1, :, 4] = sense_row.real
-    full[:, : layout.degree + 1, :, 5] = sense_row.imag
-    full[:, : layout.degree + 1, :, 6] = drive_row.real
-    full[:, : layout.degree + 1, :, 7] = drive_row.imag
-    full[:, -1, :, :4] = np.swapaxes(euler_transition, 1, 2)
-    scaled = np.abs(full) * column_scale[:, None, :, None] * row_scale[:, None, None, :]
-    return float(np.max(np.where(kept[None], 0.0, scaled), initial=0.0))
+def map_coefficient(discrete: DiscreteGyro, order: int, j: int, row: int) -> NDArray[np.float64]:
+    """Coefficient (order, state column j, output row) of every instance's map, shape (N,).
+
+    Output rows 0-3 are the new state, 4/5 Re/Im of the sense functional, 6/7 of the drive functional;
+    order :data:`EULER_ORDER` is the Ω' term (state rows only).
+    """
+    if order == EULER_ORDER:
+        return discrete.euler_transition[:, row, j]
+    if row < 4:
+        return discrete.transition[:, order, row, j]
+    part = (discrete.sense_row if row < 6 else discrete.drive_row)[:, order, j]
+    return part.real if row % 2 == 0 else part.imag
+
+
+def skipped_coefficient_size(layout: MapLayout, discrete: DiscreteGyro, ss: GyroStateSpace) -> float:
+    """The largest coefficient that ``layout`` leaves out, in the scaled norm of the expansion's check.
+
+    Rounding-sized when the parity holds; the simulator falls back to the dense map otherwise.
+    """
+    rows, columns = state_scaling(ss)
+    # The functionals are scaled like positions (1/drive amplitude), as in the expansion's check.
+    row_scale = np.concatenate([rows, np.repeat(rows[:, :1], 4, axis=1)], axis=1)
+    kept = set(layout.entries)
+    skipped = [e for e in MapLayout(layout.degree, False).entries if e not in kept]
+    sizes = [
+        np.max(np.abs(map_coefficient(discrete, order, j, row)) * columns[:, j] * row_scale[:, row])
+        for order, j, row in skipped
+    ]
+    return float(max(sizes, default=0.0))
 
 
 def kernel_cache_dir() -> Path:
