@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from gyro_sim.core.rate_profiles import ConstantRate
 from gyro_sim.device.units import G0
 from gyro_uq.characterize._plotting import pyplot
-from gyro_uq.characterize.device_under_test import DeviceUnderTest
+from gyro_uq.characterize.bench_device import BenchDevice
 
 __all__ = ["AccelerationResult", "plot_acceleration", "run_acceleration"]
 
@@ -35,7 +35,7 @@ class AccelerationResult:
 
 
 def run_acceleration(
-    dut: DeviceUnderTest, dwell: float = 10.0, *, progress: Callable[[int], None] | None = None
+    dut: BenchDevice, dwell: float = 10.0, *, progress: Callable[[int], None] | None = None
 ) -> AccelerationResult:
     """The ±1 g tumble along x, y, z (see the module docstring)."""
     block = max(1, round(dut.output_rate))

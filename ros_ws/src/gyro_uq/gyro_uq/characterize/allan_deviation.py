@@ -37,7 +37,7 @@ from gyro_sim.core.errors import flicker_design
 from gyro_sim.core.rate_profiles import ConstantRate
 from gyro_sim.device import Device
 from gyro_uq.characterize._plotting import pyplot
-from gyro_uq.characterize.device_under_test import DeviceUnderTest
+from gyro_uq.characterize.bench_device import BenchDevice
 from gyro_uq.characterize.errors import CharacterizationError
 from gyro_uq.stats.allan import (
     BIAS_INSTABILITY_FACTOR,
@@ -187,7 +187,7 @@ def fit_noise_terms(
 
 
 def run_allan(
-    dut: DeviceUnderTest,
+    dut: BenchDevice,
     duration: float,
     tau_max: float | None = None,
     *,

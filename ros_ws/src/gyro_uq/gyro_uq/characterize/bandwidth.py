@@ -29,7 +29,7 @@ from gyro_sim.core.demodulation import rate_response
 from gyro_sim.core.rate_profiles import SinusoidalRate
 from gyro_sim.core.resonators import GyroStateSpace
 from gyro_uq.characterize._plotting import pyplot
-from gyro_uq.characterize.device_under_test import DeviceUnderTest
+from gyro_uq.characterize.bench_device import BenchDevice
 from gyro_uq.characterize.errors import CharacterizationError
 
 __all__ = ["BandwidthResult", "model_bandwidth", "plot_bandwidth", "run_bandwidth"]
@@ -65,7 +65,7 @@ class BandwidthResult:
 
 
 def _measure(
-    dut: DeviceUnderTest, frequency: float, amplitude: float, cycles: int, progress: Callable[[int], None] | None
+    dut: BenchDevice, frequency: float, amplitude: float, cycles: int, progress: Callable[[int], None] | None
 ) -> NDArray[np.complex128]:
     settle = dut.settling_time
     span = np.ceil(max(cycles, 2.0 * frequency)) / frequency
@@ -78,14 +78,14 @@ def _measure(
     return (coefficients[0] + 1j * coefficients[1]) / amplitude
 
 
-def model_bandwidth(dut: DeviceUnderTest, f_max: float) -> NDArray[np.float64]:
+def model_bandwidth(dut: BenchDevice, f_max: float) -> NDArray[np.float64]:
     """−3 dB frequency of each device's ``rate_response`` [Hz] (root of |G| − 1/√2 below ``f_max``).
 
     Devices with the same state space (the bench fixes the resonator values of the device file, so all of a
     population) share one root search.
     """
-    ss = dut.simulator.state_space
-    step = dut.simulator.step
+    ss = dut.state_space
+    step = dut.step
     bw = dut.device.demodulator_bandwidth
     fingerprint = np.concatenate(
         [ss.a0.reshape(ss.count, -1), ss.a_rate.reshape(ss.count, -1), ss.force_input, ss.drive_frequency[:, None]],
@@ -104,7 +104,7 @@ def model_bandwidth(dut: DeviceUnderTest, f_max: float) -> NDArray[np.float64]:
 
 
 def run_bandwidth(
-    dut: DeviceUnderTest,
+    dut: BenchDevice,
     points: int = 8,
     f_min: float = 0.5,
     amplitude_fraction: float = 0.1,
@@ -136,7 +136,7 @@ def run_bandwidth(
     f = np.asarray(frequency)[order]
     gain = np.stack(gains, axis=1)[:, order]
     bandwidth = np.array([_crossing(f, np.abs(g)) for g in gain])
-    model = rate_response(dut.simulator.state_space, f, dut.simulator.step, dut.device.demodulator_bandwidth)
+    model = rate_response(dut.state_space, f, dut.step, dut.device.demodulator_bandwidth)
     phase = np.unwrap(np.angle(gain), axis=1)
     model_phase = np.unwrap(np.angle(model), axis=1)
     delay = -(phase[:, 1] - phase[:, 0]) / (2.0 * np.pi * (f[1] - f[0]))

@@ -6,7 +6,9 @@
 - Turn-on repeatability: the same devices powered on ``starts`` times (``turn_on_seed`` = 0 … K−1 of the
   error model: a new turn-on bias and new error processes each time), a static record of
   ``duration_per_start`` each; the repeatability is the sample standard deviation (K − 1 degrees of
-  freedom) of the K start means, with its chi-square 95 % interval.
+  freedom) of the K start means, with its chi-square 95 % interval. ``starts`` = 0 runs the in-run test
+  alone (a device that cannot be powered on anew, :attr:`BenchDevice.unavailable`): no power-on at all,
+  the repeatability NaN and no start means.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from numpy.typing import NDArray
 
 from gyro_sim.core.rate_profiles import ConstantRate
 from gyro_uq.characterize._plotting import pyplot
-from gyro_uq.characterize.device_under_test import DeviceUnderTest
+from gyro_uq.characterize.bench_device import BenchDevice
 from gyro_uq.characterize.errors import CharacterizationError
 
 __all__ = ["BiasResult", "plot_bias", "run_bias"]
@@ -53,24 +55,33 @@ class BiasResult:
 
 
 def run_bias(
-    dut: DeviceUnderTest,
+    dut: BenchDevice,
     duration: float = 600.0,
     starts: int = 10,
     duration_per_start: float = 30.0,
     *,
     progress: Callable[[int], None] | None = None,
 ) -> BiasResult:
-    """Run both bias tests (see the module docstring); the devices end powered on with seed 0."""
-    if starts < 3:
-        raise CharacterizationError(f"turn-on starts={starts!r}; allowed: >= 3 (a spread needs several starts)")
+    """Run both bias tests (see the module docstring); the devices end powered on with seed 0.
+
+    ``starts`` = 0: the in-run test only, without any power-on.
+    """
+    if starts < 3 and starts != 0:
+        raise CharacterizationError(
+            f"turn-on starts={starts!r}; allowed: >= 3 (a spread needs several starts), or 0 (in-run bias only)"
+        )
     if duration < 2 * _BLOCK:
         raise CharacterizationError(f"in-run bias duration={duration!r} s; allowed: >= {2 * _BLOCK:g} s")
-    dut.power_on(0)
+    if starts:
+        dut.power_on(0)
     block = max(1, round(_BLOCK * dut.output_rate))
     record = dut.run(ConstantRate(0.0), duration, block=block, progress=progress)
     blocks = record.rate
     in_run = blocks.mean(axis=1)
     half = _Z95 * blocks.std(axis=1, ddof=1) / np.sqrt(blocks.shape[1])
+    if not starts:
+        nothing = np.full(in_run.shape, np.nan)
+        return BiasResult(in_run, half, np.zeros((in_run.size, 0)), nothing, nothing, nothing)
     means = []
     for k in range(starts):
         dut.power_on(k)

@@ -23,7 +23,7 @@ def write_datasheet_markdown(path: Path, header: Mapping[str, Any], rows: Sequen
     """A table in datasheet units: specified, measured, uncertainty (95 %), tolerance, status."""
     devices = int(header["devices"])
     lines = [
-        f"# Datasheet: {header['device']} (gyro-emu virtual test bench, offline)",
+        f"# Datasheet: {header['device']} (gyro-emu virtual test bench, {header['mode']})",
         "",
         f"Devices: {devices} (seed {header['seed']}); mode: {header['mode']}; output rate "
         f"{header['output_rate']:g} Hz. {header['composition']}",
@@ -44,7 +44,8 @@ def write_datasheet_markdown(path: Path, header: Mapping[str, Any], rows: Sequen
     lines += [
         "",
         "Result: pass = within tolerance with an uncertainty below it; fail = beyond tolerance plus "
-        "uncertainty; inconclusive = the record cannot decide; report = nothing specified.",
+        "uncertainty; inconclusive = the record cannot decide; report = nothing specified; not measured = the "
+        "bench could not apply the procedure's stimulus to this device (the note says why; no value is given).",
         "",
     ]
     path.write_text("\n".join(lines), encoding="utf-8")

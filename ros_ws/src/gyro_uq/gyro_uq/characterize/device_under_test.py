@@ -19,7 +19,7 @@ figure, so a characterisation record cannot include it. Everything else comes fr
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -28,11 +28,13 @@ from gyro_sim.core.closed_forms import drive_time_constant
 from gyro_sim.core.errors import ErrorModel, clip_and_quantize
 from gyro_sim.core.population import Population
 from gyro_sim.core.rate_profiles import RateProfile
+from gyro_sim.core.resonators import GyroStateSpace
 from gyro_sim.core.simulator import GyroSimulator
 from gyro_sim.device import Device, load_device, preset_names
+from gyro_uq.characterize.bench_device import BenchRecord
 from gyro_uq.characterize.errors import CharacterizationError
 
-__all__ = ["BenchRecord", "DeviceUnderTest", "load_bench_device"]
+__all__ = ["BenchRecord", "DeviceUnderTest", "bench_population", "load_bench_device", "settling_time_of"]
 
 _CHUNK_SAMPLES = 20_000  # output samples per advance: bounds the (N, chunk) work arrays
 
@@ -45,29 +47,33 @@ def load_bench_device(spec: str) -> Device:
         raise CharacterizationError(f"--device {spec!r}: {error} (presets: {preset_names()})") from None
 
 
-@dataclasses.dataclass(frozen=True)
-class BenchRecord:
-    """One record of N devices at the output rate (or block means of it).
+def bench_population(device: Device, devices: int = 1, seed: int = 0) -> Population:
+    """N devices of ``device`` as the bench composes them: the file's resonator values, its drift off.
 
-    Attributes
-    ----------
-    time : ndarray, shape (T,)
-        End of each sample [s], from the start of the record.
-    true_rate : ndarray, shape (T,)
-        Mean input rate over each sample [rad/s].
-    rate : ndarray, shape (N, T)
-        Calibrated rate output [rad/s] (the device's ``imu/data``).
-    raw_rate : ndarray, shape (N, T) or None
-        Raw (uncalibrated) channel [rad/s], if asked for.
-    sample_rate : float
-        Samples per second of this record [Hz].
+    Instance i of a seed is the same device in every batch size; the thesis' exponential drift is switched
+    off (module docstring).
     """
+    drift = dict(device.drift_noise, drift_coefficient=0.0)
+    return Population.draw(device.model, devices, seed, fixed={**device.resonator, **drift})
 
-    time: NDArray[np.float64]
-    true_rate: NDArray[np.float64]
-    rate: NDArray[np.float64]
-    raw_rate: NDArray[np.float64] | None
-    sample_rate: float
+
+def settling_time_of(population: Population, demodulator_bandwidth: float) -> float:
+    """Time for the drive envelope and the demodulator to settle after a start or a rate step [s].
+
+    Ten envelope time constants 2Q/ω (docs/models.md §6.5) of the slowest device and ten low-pass time
+    constants 1/(2π·bandwidth), at least 0.1 s.
+    """
+    p = population.parameters
+    if population.model == "mass_spring":
+        envelope = drive_time_constant(
+            np.minimum(p["drive_quality_factor"], p["sense_quality_factor"]), p["drive_natural_frequency"]
+        )
+    else:
+        envelope = drive_time_constant(
+            0.5 / np.maximum(p["drive_damping_ratio"], p["sense_damping_ratio"]), p["natural_frequency"]
+        )
+    filter_time = 1.0 / (2.0 * np.pi * demodulator_bandwidth)
+    return float(max(0.1, 10.0 * float(np.max(envelope)) + 10.0 * filter_time))
 
 
 class DeviceUnderTest:
@@ -99,8 +105,7 @@ class DeviceUnderTest:
         self.device = device
         self.devices = int(devices)
         self.seed = int(seed)
-        drift = dict(device.drift_noise, drift_coefficient=0.0)
-        self.population = Population.draw(device.model, self.devices, self.seed, fixed={**device.resonator, **drift})
+        self.population = bench_population(device, self.devices, self.seed)
         self.simulator = GyroSimulator(
             self.population,
             output_rate=device.output_rate,
@@ -136,19 +141,29 @@ class DeviceUnderTest:
     def settling_time(self) -> float:
         """Time for the drive envelope and the demodulator to settle after a start or a rate step [s].
 
-        Ten envelope time constants 2Q/ω (docs/models.md §6.5) and ten low-pass time constants, at least 0.1 s.
+        See :func:`settling_time_of`.
         """
-        p = self.population.parameters
-        if self.population.model == "mass_spring":
-            envelope = drive_time_constant(
-                np.minimum(p["drive_quality_factor"], p["sense_quality_factor"]), p["drive_natural_frequency"]
-            )
-        else:
-            envelope = drive_time_constant(
-                0.5 / np.maximum(p["drive_damping_ratio"], p["sense_damping_ratio"]), p["natural_frequency"]
-            )
-        filter_time = 1.0 / (2.0 * np.pi * self.device.demodulator_bandwidth)
-        return float(max(0.1, 10.0 * float(np.max(envelope)) + 10.0 * filter_time))
+        return settling_time_of(self.population, self.device.demodulator_bandwidth)
+
+    @property
+    def state_space(self) -> GyroStateSpace:
+        """The devices' resonator (the simulator's state space)."""
+        return self.simulator.state_space
+
+    @property
+    def step(self) -> float:
+        """The simulator's integration step [s]."""
+        return self.simulator.step
+
+    @property
+    def reference_temperature(self) -> float:
+        """T₀ of the error model's temperature terms [K]."""
+        return float(np.asarray(self.errors.parameters["reference_temperature"]).ravel()[0])
+
+    @property
+    def unavailable(self) -> Mapping[str, str]:
+        """Every stimulus can be given offline: empty."""
+        return {}
 
     def settle(self) -> None:
         """Run the devices at rest until the drive amplitude and the filters have settled (once)."""

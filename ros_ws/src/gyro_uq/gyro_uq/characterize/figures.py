@@ -6,7 +6,9 @@ value: for one device its procedure's interval, for a population the t-interval 
 - **pass**: |measured − specified| <= tolerance and U <= tolerance;
 - **fail**: |measured − specified| > tolerance + U (the difference is beyond doubt);
 - **inconclusive**: otherwise (the record cannot test the figure to its tolerance);
-- **report**: nothing specified (or a zero specification with only a relative tolerance).
+- **report**: nothing specified (or a zero specification with only a relative tolerance);
+- **not measured**: the bench could not apply the procedure's stimulus to this device (:func:`not_measured`;
+  the note says why). No value is invented for it.
 """
 
 from __future__ import annotations
@@ -18,7 +20,9 @@ import numpy as np
 import scipy.stats
 from numpy.typing import NDArray
 
-__all__ = ["Figure", "FigureSummary", "summarize"]
+__all__ = ["NOT_MEASURED", "Figure", "FigureSummary", "not_measured", "summarize"]
+
+NOT_MEASURED = "not measured"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -112,4 +116,17 @@ def summarize(figure: Figure) -> FigureSummary:
         status,
         [float(v) for v in values],
         figure.note,
+    )
+
+
+def not_measured(figure: Figure, reason: str) -> FigureSummary:
+    """The row of a figure the bench could not measure: its specification, no value, status "not measured".
+
+    ``figure`` gives the key, label, unit and specification (its values are not read); ``reason`` goes into
+    the note.
+    """
+    specified = None if figure.specified is None else figure.specified * figure.scale
+    nan = float("nan")
+    return FigureSummary(
+        figure.key, figure.label, figure.unit, specified, nan, nan, nan, nan, nan, None, NOT_MEASURED, [], reason
     )

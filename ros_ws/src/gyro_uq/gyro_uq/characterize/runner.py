@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -14,14 +15,25 @@ from gyro_sim.device.units import G0
 from gyro_uq.characterize.acceleration import AXES, AccelerationResult, plot_acceleration, run_acceleration
 from gyro_uq.characterize.allan_deviation import AllanResult, check_record, plot_allan, run_allan
 from gyro_uq.characterize.bandwidth import BandwidthResult, plot_bandwidth, run_bandwidth
+from gyro_uq.characterize.bench_device import BenchDevice
 from gyro_uq.characterize.bias import BiasResult, plot_bias, run_bias
 from gyro_uq.characterize.datasheet import write_datasheet_json, write_datasheet_markdown, write_kalibr
 from gyro_uq.characterize.device_under_test import DeviceUnderTest
-from gyro_uq.characterize.figures import Figure, FigureSummary, summarize
+from gyro_uq.characterize.figures import Figure, FigureSummary, not_measured, summarize
 from gyro_uq.characterize.scale_factor import ScaleFactorResult, plot_scale_factor, run_scale_factor
 from gyro_uq.characterize.temperature import TemperatureResult, plot_temperature, run_temperature
 
-__all__ = ["COMPOSITION", "FULL", "QUICK", "Characterization", "Settings", "characterize", "write_outputs"]
+__all__ = [
+    "COMPOSITION",
+    "FULL",
+    "QUICK",
+    "STIMULUS_FIGURES",
+    "Characterization",
+    "Settings",
+    "characterize",
+    "characterize_device",
+    "write_outputs",
+]
 
 COMPOSITION = (
     "Device composed as GyroSimulator (resonator physics, white noise N, demodulation) plus ErrorModel "
@@ -29,6 +41,12 @@ COMPOSITION = (
     "integrates the error model; the thesis' exponential drift is off."
 )
 _DEG = 180.0 / math.pi
+STIMULUS_FIGURES: Mapping[str, tuple[str, ...]] = {
+    "turn_on_seed": ("turn_on_repeatability",),
+    "acceleration": tuple(f"g_sensitivity_{axis}" for axis in AXES),
+    "temperature": ("bias_temperature_coefficient", "scale_factor_temperature_coefficient"),
+}
+"""The datasheet figures that need each stimulus of :data:`~gyro_uq.characterize.bench_device.STIMULI`."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -67,7 +85,13 @@ QUICK = Settings(1200.0, None, 11, 5.0, 8, 60.0, 5, 10.0, 10.0, (-20.0, 0.0, 20.
 
 @dataclasses.dataclass(frozen=True)
 class Characterization:
-    """Every procedure's result and the datasheet rows."""
+    """Every procedure's result and the datasheet rows.
+
+    ``acceleration`` and ``temperature`` are None, and ``bias`` has no starts, where the device could not be
+    given that stimulus; ``unmeasured`` maps each such stimulus to the reason (the rows say "not measured").
+    ``mode`` is ``offline`` or ``live``; ``composition`` says what was measured; ``context`` holds what
+    identifies a live run (node, namespace, its parameters) for the datasheet header.
+    """
 
     device: Device
     devices: int
@@ -77,9 +101,13 @@ class Characterization:
     scale_factor: ScaleFactorResult
     bias: BiasResult
     bandwidth: BandwidthResult
-    acceleration: AccelerationResult
-    temperature: TemperatureResult
+    acceleration: AccelerationResult | None
+    temperature: TemperatureResult | None
     rows: list[FigureSummary]
+    mode: str = "offline"
+    composition: str = COMPOSITION
+    unmeasured: Mapping[str, str] = dataclasses.field(default_factory=dict)
+    context: Mapping[str, Any] = dataclasses.field(default_factory=dict)
 
 
 def characterize(
@@ -89,17 +117,64 @@ def characterize(
     settings: Settings = FULL,
     progress: Callable[[int], None] | None = None,
 ) -> Characterization:
-    """Run every procedure on N devices of ``device`` and build the datasheet rows."""
+    """Run every procedure on N devices of ``device`` (offline, the physics core) and build the datasheet rows."""
     check_record(settings.allan_duration, settings.tau_max or settings.allan_duration / 3.0)
-    dut = DeviceUnderTest(device, devices, seed)
+    return characterize_device(DeviceUnderTest(device, devices, seed), settings, seed=seed, progress=progress)
+
+
+def characterize_device(
+    dut: BenchDevice,
+    settings: Settings = FULL,
+    *,
+    seed: int = 0,
+    progress: Callable[[int], None] | None = None,
+    mode: str = "offline",
+    composition: str = COMPOSITION,
+    context: Mapping[str, Any] | None = None,
+) -> Characterization:
+    """Run every procedure the device can be given on ``dut`` and build the datasheet rows.
+
+    A stimulus in ``dut.unavailable`` skips its procedure (the turn-on starts, the tumble, the temperature
+    steps); its figures are rows with status "not measured" and the reason, never values.
+    """
+    check_record(settings.allan_duration, settings.tau_max or settings.allan_duration / 3.0)
+    unmeasured = dict(dut.unavailable)
     allan = run_allan(dut, settings.allan_duration, settings.tau_max, progress=progress)
     table = run_scale_factor(dut, settings.table_points, settings.table_dwell, progress=progress)
     sweep = run_bandwidth(dut, settings.sweep_points, progress=progress)
-    bias = run_bias(dut, settings.bias_duration, settings.turn_on_starts, settings.turn_on_duration, progress=progress)
-    tumble = run_acceleration(dut, settings.tumble_dwell, progress=progress)
-    thermal = run_temperature(dut, settings.temperature_steps, settings.temperature_dwell, progress=progress)
-    rows = [summarize(f) for f in _figures(device, allan, table, bias, sweep, tumble, thermal)]
-    return Characterization(device, devices, seed, settings, allan, table, bias, sweep, tumble, thermal, rows)
+    starts = 0 if "turn_on_seed" in unmeasured else settings.turn_on_starts
+    bias = run_bias(dut, settings.bias_duration, starts, settings.turn_on_duration, progress=progress)
+    tumble = None if "acceleration" in unmeasured else run_acceleration(dut, settings.tumble_dwell, progress=progress)
+    thermal = (
+        None
+        if "temperature" in unmeasured
+        else run_temperature(dut, settings.temperature_steps, settings.temperature_dwell, progress=progress)
+    )
+    reasons = {
+        key: unmeasured[stimulus]
+        for stimulus, keys in STIMULUS_FIGURES.items()
+        if stimulus in unmeasured
+        for key in keys
+    }
+    figures = _figures(dut.device, allan, table, bias, sweep, tumble, thermal, settings.turn_on_starts)
+    rows = [not_measured(f, reasons[f.key]) if f.key in reasons else summarize(f) for f in figures]
+    return Characterization(
+        dut.device,
+        int(allan.adev.shape[0]),
+        seed,
+        settings,
+        allan,
+        table,
+        bias,
+        sweep,
+        tumble,
+        thermal,
+        rows,
+        mode,
+        composition,
+        unmeasured,
+        dict(context or {}),
+    )
 
 
 def _figures(
@@ -108,10 +183,13 @@ def _figures(
     table: ScaleFactorResult,
     bias: BiasResult,
     sweep: BandwidthResult,
-    tumble: AccelerationResult,
-    thermal: TemperatureResult,
+    tumble: AccelerationResult | None,
+    thermal: TemperatureResult | None,
+    starts: int,
 ) -> list[Figure]:
+    # A procedure not run (its stimulus unavailable) leaves NaN values: their rows become "not measured".
     p = device.error_parameters
+    nan = np.full(allan.adev.shape[0], np.nan)
     arw_scale, deg_h = _DEG * 60.0, _DEG * 3600.0
     n, b, k = allan.angle_random_walk, allan.bias_instability, allan.rate_random_walk
     figures = [
@@ -185,7 +263,7 @@ def _figures(
         Figure("in_run_bias", "in-run bias", "°/h", deg_h, None, bias.in_run_bias, bias.in_run_half_width),
         Figure(
             "turn_on_repeatability",
-            f"turn-on repeatability ({bias.start_means.shape[1]} starts)",
+            f"turn-on repeatability ({bias.start_means.shape[1] or starts} starts)",
             "°/s",
             _DEG,
             p["turn_on_bias_stddev"],
@@ -225,8 +303,8 @@ def _figures(
                 "°/s/g",
                 per_g,
                 p[f"g_sensitivity_{name}"],
-                tumble.sensitivity[:, axis],
-                tumble.half_width[:, axis],
+                nan if tumble is None else tumble.sensitivity[:, axis],
+                nan if tumble is None else tumble.half_width[:, axis],
                 0.10,
             )
         )
@@ -237,8 +315,8 @@ def _figures(
             "°/s/K",
             _DEG,
             p["bias_temperature_coefficient"],
-            thermal.bias_coefficient,
-            thermal.bias_coefficient_half_width,
+            nan if thermal is None else thermal.bias_coefficient,
+            nan if thermal is None else thermal.bias_coefficient_half_width,
             0.10,
         ),
         Figure(
@@ -247,8 +325,8 @@ def _figures(
             "ppm/K",
             1e6,
             p["scale_factor_temperature_coefficient"],
-            thermal.scale_factor_coefficient,
-            thermal.scale_factor_coefficient_half_width,
+            nan if thermal is None else thermal.scale_factor_coefficient,
+            nan if thermal is None else thermal.scale_factor_coefficient_half_width,
             0.10,
             1e-6,
         ),
@@ -257,11 +335,17 @@ def _figures(
 
 
 def write_outputs(
-    result: Characterization, out: Path, *, rostopic: str = "/imu/data", mode: str = "offline", plots: bool = True
+    result: Characterization,
+    out: Path,
+    *,
+    rostopic: str = "/imu/data",
+    mode: str | None = None,
+    plots: bool = True,
 ) -> None:
     """datasheet.md, datasheet.json, imu.yaml and (unless ``plots`` is False) the PNG plots into ``out``.
 
-    The plots take most of the time of a short run (about 9 s for the six on a loaded 2-core machine).
+    ``mode`` overrides the result's (``offline`` or ``live``) in the header. A procedure that was not run has
+    no plot. The plots take most of the time of a short run (about 9 s for the six on a loaded 2-core machine).
     """
     out.mkdir(parents=True, exist_ok=True)
     device = result.device
@@ -270,11 +354,15 @@ def write_outputs(
         "model": device.model,
         "devices": result.devices,
         "seed": result.seed,
-        "mode": mode,
+        "mode": result.mode if mode is None else mode,
         "output_rate": device.output_rate,
         "settings": dataclasses.asdict(result.settings),
-        "composition": COMPOSITION,
+        "composition": result.composition,
     }
+    if result.unmeasured:
+        header["not_measured"] = dict(result.unmeasured)
+    if result.context:
+        header["context"] = dict(result.context)
     write_datasheet_markdown(out / "datasheet.md", header, result.rows)
     write_datasheet_json(out / "datasheet.json", header, result.rows)
     write_kalibr(
@@ -288,7 +376,10 @@ def write_outputs(
         return
     plot_allan(result.allan, device, out / "allan_deviation.png")
     plot_scale_factor(result.scale_factor, device.name, out / "scale_factor.png")
-    plot_bias(result.bias, device.name, out / "bias.png")
+    if result.bias.start_means.shape[1]:
+        plot_bias(result.bias, device.name, out / "bias.png")
     plot_bandwidth(result.bandwidth, device.name, out / "bandwidth.png")
-    plot_acceleration(result.acceleration, device.name, out / "acceleration.png")
-    plot_temperature(result.temperature, device.name, out / "temperature.png")
+    if result.acceleration is not None:
+        plot_acceleration(result.acceleration, device.name, out / "acceleration.png")
+    if result.temperature is not None:
+        plot_temperature(result.temperature, device.name, out / "temperature.png")

@@ -2,7 +2,7 @@
 
 Procedure: a stepped rate table over ±``fraction``·full scale (``points`` rates, 0 included, played in
 the order 0, +r1, −r1, +r2, −r2, ... so that a slow bias drift does not alias into the slope); at each
-rate the devices settle (:attr:`DeviceUnderTest.settling_time`) and the output is averaged over
+rate the devices settle (:attr:`BenchDevice.settling_time`) and the output is averaged over
 ``dwell`` seconds. Per channel (calibrated ``rate``, uncalibrated ``raw_rate``):
 
 - scale factor S and bias b: least-squares line output = S·Ω + b (S in (rad/s)/(rad/s); error in ppm);
@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from gyro_sim.core.rate_profiles import ConstantRate
 from gyro_uq.characterize._plotting import pyplot
-from gyro_uq.characterize.device_under_test import DeviceUnderTest
+from gyro_uq.characterize.bench_device import BenchDevice
 from gyro_uq.characterize.errors import CharacterizationError
 
 __all__ = [
@@ -111,7 +111,7 @@ def fit_linearity(rates: NDArray[np.float64], outputs: NDArray[np.float64]) -> C
 
 
 def run_scale_factor(
-    dut: DeviceUnderTest,
+    dut: BenchDevice,
     points: int = 11,
     dwell: float = 5.0,
     fraction: float = 0.95,

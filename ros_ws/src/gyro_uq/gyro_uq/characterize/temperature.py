@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from gyro_sim.core.rate_profiles import ConstantRate
 from gyro_uq.characterize._plotting import pyplot
-from gyro_uq.characterize.device_under_test import DeviceUnderTest
+from gyro_uq.characterize.bench_device import BenchDevice
 from gyro_uq.characterize.errors import CharacterizationError
 
 __all__ = ["TemperatureResult", "plot_temperature", "run_temperature"]
@@ -57,7 +57,7 @@ def _slope(x: NDArray[np.float64], y: NDArray[np.float64]) -> tuple[NDArray[np.f
 
 
 def run_temperature(
-    dut: DeviceUnderTest,
+    dut: BenchDevice,
     steps: Sequence[float] = (-20.0, 0.0, 20.0),
     dwell: float = 5.0,
     rate_fraction: float = 0.5,
@@ -67,7 +67,7 @@ def run_temperature(
     """Temperature steps (see the module docstring)."""
     if len(steps) < 3:
         raise CharacterizationError(f"temperature steps={list(steps)!r}; allowed: at least 3 temperatures")
-    t0 = float(dut.errors.parameters["reference_temperature"][0])
+    t0 = dut.reference_temperature
     temperatures = t0 + np.asarray(steps, dtype=np.float64)
     if np.any(temperatures <= 0.0):
         raise CharacterizationError(f"temperature steps {list(steps)!r} K reach <= 0 K from T₀ = {t0} K")
