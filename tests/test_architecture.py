@@ -3,6 +3,11 @@
 Every module of both packages is parsed with ``ast`` (imports inside functions included) and must belong to
 a layer; a new module that is not placed fails the test. Power: an upward import anywhere, even a lazy one in
 a function body, names the importing module, the line and the imported module.
+
+A layer key named in an allowed list means that layer only, not the layers nested in it: the ROS-free bench
+``gyro_uq.characterize`` may not import its DDS part ``gyro_uq.characterize.live`` (a layer of its own, above
+it), although the name lies under its own prefix. A prefix that is no layer key (``gyro_sim``) allows every
+layer under it.
 """
 
 from __future__ import annotations
@@ -47,6 +52,10 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "gyro_uq.online": ("gyro_sim.naming", "gyro_sim.shutdown", "gyro_uq.stats", "gyro_uq.bag", "=gyro_uq"),
     "gyro_uq.analysis": ("gyro_sim", "gyro_uq.stats", "gyro_uq.bag"),
     "gyro_uq.characterize": ("gyro_sim", "gyro_uq.stats", "gyro_uq.bag", "gyro_uq.parallel"),
+    # The live bench (rclpy, DDS) above the ROS-free procedures; the command above both.
+    "gyro_uq.characterize.live": ("gyro_sim", "gyro_uq.bag", "gyro_uq.characterize"),
+    "gyro_uq.characterize.cli": ("gyro_sim", "gyro_uq.characterize", "gyro_uq.characterize.live"),
+    "gyro_uq.characterize.__main__": ("gyro_uq.characterize.cli",),
     "gyro_uq.study": ("gyro_sim.core", "gyro_sim.naming", "gyro_uq.stats", "gyro_uq.parallel"),
     "gyro_uq.merge_checks": ("gyro_uq.stats",),
     "gyro_uq.merge": ("gyro_uq.stats", "gyro_uq.merge_checks"),
@@ -56,6 +65,14 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "=gyro_uq": (),  # the package __init__ (only __version__)
 }
 CORE_THIRD_PARTY = ("numpy", "scipy", "numba", "llvmlite", "threadpoolctl")
+# Layers that must run without ROS (no rclpy, no message packages), lazily or not: the bench's procedures are
+# shared by the offline bench and the live one, whose DDS part is gyro_uq.characterize.live.
+ROS_FREE = ("gyro_uq.characterize",)
+
+
+def _is_ros(name: str) -> bool:
+    top = name.split(".")[0]
+    return top in ("rclpy", "rosidl_runtime_py", "rosgraph_msgs") or top.endswith(("_msgs", "_interfaces"))
 
 
 def _modules() -> dict[str, Path]:
@@ -81,6 +98,15 @@ def _layer(module: str) -> str | None:
         if _within(module, prefix) and (best is None or len(prefix) > len(best)):
             best = prefix
     return best
+
+
+def _allows(layer: str, name: str) -> bool:
+    """Whether a module of ``layer`` may import ``name``: a layer key allows that layer only (module docstring)."""
+    target = _layer(name)
+    for prefix in (layer, *LAYERS[layer]):
+        if _within(name, prefix) and (prefix not in LAYERS or target == prefix):
+            return True
+    return False
 
 
 def _imports(module: str, path: Path) -> list[tuple[int, str]]:
@@ -116,15 +142,16 @@ def test_no_module_imports_a_higher_layer() -> None:
     for module, path in sorted(MODULES.items()):
         layer = _layer(module)
         assert layer is not None
-        allowed = (layer, *LAYERS[layer])
         for line, name in _imports(module, path):
             if not (name.startswith("gyro_sim") or name.startswith("gyro_uq")):
+                if layer in ROS_FREE and _is_ros(name):
+                    violations.append(f"{path.name}:{line} {module} imports {name} ({layer} is ROS-free)")
                 if layer == "gyro_sim.core" and name.split(".")[0] not in CORE_THIRD_PARTY:
                     top = name.split(".")[0]
                     if top not in sys.stdlib_module_names and top != "__future__":
                         violations.append(f"{path.name}:{line} {module} imports {name} (core: numpy/scipy/numba only)")
                 continue
-            if not any(_within(name, prefix) for prefix in allowed):
+            if not _allows(layer, name):
                 violations.append(f"{path.relative_to(ROOT)}:{line} {module} ({layer}) imports {name}")
     assert not violations, "upward or sideways imports:\n" + "\n".join(violations)
 
@@ -139,3 +166,10 @@ def test_the_checker_sees_a_lazy_upward_import(tmp_path: Path) -> None:
     assert not any(_within("gyro_uq.online.node", p) for p in (layer, *LAYERS[layer]))
     assert _layer("gyro_uq.newthing") is None  # an unplaced module is reported, not silently allowed
     assert _within("gyro_uq", "=gyro_uq") and not _within("gyro_uq.online.node", "=gyro_uq")
+    # A nested layer is not allowed by its parent's prefix: the procedures cannot import the DDS bench.
+    assert not _allows("gyro_uq.characterize", "gyro_uq.characterize.live")
+    assert not _allows("gyro_uq.characterize.live", "gyro_uq.characterize.cli")
+    assert _allows("gyro_uq.characterize.live", "gyro_uq.characterize.device_under_test")
+    assert _allows("gyro_uq.characterize.cli", "gyro_uq.characterize.live")
+    assert _is_ros("rclpy.node") and _is_ros("sensor_msgs.msg") and _is_ros("rcl_interfaces.srv")
+    assert not _is_ros("numpy") and "gyro_uq.characterize" in ROS_FREE

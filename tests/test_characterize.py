@@ -266,8 +266,9 @@ def test_outputs_are_reproducible_bit_for_bit(tmp_path) -> None:
         (["--device", "no_such_part"], ["no_such_part", "thesis"]),
         (["--device", "thesis", "--allan-duration", "20", "--tau-max", "10"], ["too short", ">= 30"]),
         (["--device", "thesis", "--tau-max", "1"], ["3 s"]),
-        (["--device", "thesis", "--live"], ["not yet available"]),
-        (["--device", "thesis", "--namespace", "gyro"], ["not yet available"]),
+        (["--device", "thesis", "--live", "--devices", "2"], ["--devices 2", "allowed: 1"]),
+        (["--device", "thesis", "--live", "--seed", "3"], ["--seed", "seed parameter"]),
+        (["--device", "thesis", "--namespace", "gyro"], ["--namespace", "--live"]),
     ],
 )
 def test_bad_input_exits_2_naming_what_is_wrong(argv, words, capsys, tmp_path) -> None:

@@ -17,6 +17,9 @@ of the message whatever the frame id:
   176 bytes before the end.
 * ``geometry_msgs/msg/Vector3Stamped``: 24 bytes follow; vector.z is the last 8.
 
+``angular_velocity_covariance[0]`` (−1 marks a sample without an estimate, REP-145) is 168 bytes before the
+end of an Imu message (:func:`extract_imu_rate_valid`).
+
 Each message's length is checked against the header's L; a message that does not fit the layout (big
 endian, or a different type) is decoded with ``rclpy.serialization`` instead, so the fast path is never
 silently wrong.
@@ -32,7 +35,7 @@ from numpy.typing import NDArray
 
 from gyro_sim.naming import NANOSECONDS, ns_from_stamp
 
-__all__ = ["LAYOUTS", "StampedLayout", "extract_stamped_z", "stamp_ns_of"]
+__all__ = ["LAYOUTS", "StampedLayout", "extract_imu_rate_valid", "extract_stamped_z", "stamp_ns_of"]
 
 _LITTLE_ENDIAN_CDR: Final = b"\x00\x01"
 
@@ -136,3 +139,31 @@ def extract_stamped_z(messages: Sequence[bytes], kind: Kind = "imu") -> tuple[ND
         stamps[slow] = slow_stamps
         values[slow] = slow_values
     return stamps, values
+
+
+_IMU_RATE_COVARIANCE_FROM_END: Final = 168  # angular_velocity_covariance[0]: after orientation (4 + 9) and rate (3)
+
+
+def extract_imu_rate_valid(messages: Sequence[bytes]) -> NDArray[np.bool_]:
+    """Whether each serialized Imu message has a rate estimate: ``angular_velocity_covariance[0]`` is not −1.
+
+    The same layout check as :func:`extract_stamped_z`; a message outside it is decoded with rclpy.
+    """
+    layout = LAYOUTS["imu"]
+    valid = np.empty(len(messages), dtype=bool)
+    for i, data in enumerate(messages):
+        length = len(data)
+        frame = int.from_bytes(data[12:16], "little") if length >= 16 else -1
+        if (
+            data[:2] == _LITTLE_ENDIAN_CDR
+            and frame >= 0
+            and int(layout.expected_length(np.array([frame], np.int64))[0]) == length
+        ):
+            start = length - _IMU_RATE_COVARIANCE_FROM_END
+            valid[i] = np.frombuffer(data, "<f8", 1, start)[0] != -1.0
+        else:
+            from rclpy.serialization import deserialize_message
+            from sensor_msgs.msg import Imu
+
+            valid[i] = deserialize_message(bytes(data), Imu).angular_velocity_covariance[0] != -1.0
+    return valid

@@ -1,4 +1,4 @@
-"""``gyro_characterize``: the virtual IEEE 952/1431 test bench on the command line (offline mode)."""
+"""``gyro_characterize``: the virtual IEEE 952/1431 test bench on the command line (offline and live modes)."""
 
 from __future__ import annotations
 
@@ -8,9 +8,11 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from gyro_sim.device import Device
+from gyro_uq.characterize.allan_deviation import check_record
 from gyro_uq.characterize.device_under_test import load_bench_device
 from gyro_uq.characterize.errors import CharacterizationError
-from gyro_uq.characterize.runner import FULL, QUICK, characterize, write_outputs
+from gyro_uq.characterize.runner import FULL, QUICK, Characterization, Settings, characterize, write_outputs
 
 __all__ = ["main"]
 
@@ -27,7 +29,16 @@ _EPILOG = """procedures (each writes a plot; the figures go into datasheet.md/.j
   temperature  temperature steps: bias and scale-factor temperature coefficients.
 outputs: DIR/datasheet.md, datasheet.json, imu.yaml (Kalibr), *.png; with --devices N the population's
 mean, std and 95 % interval of every figure. Offline output is reproducible bit for bit for a seed.
-exit codes: 0 done, 2 bad input (unknown device, record too short, --live)."""
+live mode (--live [--namespace NS]): the same procedures on a running gyro_sim node over DDS, seen from
+  outside. Start the node with -p use_sim_time:=true and -p input_source:=vector3_stamped (or imu) and the
+  device's output_rate, rate_range and demodulator_bandwidth; the bench publishes /clock itself (as fast as
+  the node answers), plays the input into angular_velocity_in and records NS/imu/data and imu/data_raw
+  (NS default: the first namespace publishing imu/data). --device is the specification the datasheet
+  compares with. Figures whose stimulus the node cannot take are "not measured live" with the reason:
+  turn-on (no turn_on_seed parameter), tumble (input_source not imu), temperature (no temperature
+  parameter). A missing output sample or an input that reached the node late is an error.
+exit codes: 0 done, 2 bad input (unknown device, record too short, no node publishing imu/data in NS,
+  a node not set up for the live bench), or a live run that lost a sample."""
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -39,48 +50,90 @@ def _parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--device", required=True, help="preset name or device/Kalibr YAML file")
     parser.add_argument("--devices", type=int, default=1, help="number of devices N (population; default 1)")
-    parser.add_argument("--seed", type=int, default=0, help="population seed (default 0)")
+    parser.add_argument("--seed", type=int, help="population seed (default 0; offline only: a node has its own)")
     parser.add_argument("--quick", action="store_true", help="short records and tables (tests, populations)")
     parser.add_argument("--out", type=Path, default=Path("characterization"), help="output directory")
     parser.add_argument("--allan-duration", type=float, help="static record for the Allan deviation [s]")
     parser.add_argument("--tau-max", type=float, help="longest Allan τ [s] (default: record/3)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument(
-        "--live",
-        action="store_true",
-        help="black-box mode against a running gyro_sim node over DDS: NOT YET AVAILABLE (exit 2)",
+        "--live", action="store_true", help="black-box mode: characterise one device of a running gyro_sim node"
     )
-    parser.add_argument("--namespace", help="node namespace for --live (reserved; not yet available)")
+    parser.add_argument(
+        "--namespace", help="--live: the device's topic namespace, e.g. / or /gyro_003 (default: the first found)"
+    )
+    parser.add_argument(
+        "--timeout", type=float, help="--live: seconds to wait for discovery and for each step (default 5)"
+    )
     return parser
+
+
+def _offline(args: argparse.Namespace, device: Device, settings: Settings) -> Characterization:
+    from tqdm import tqdm
+
+    if args.devices < 1:
+        raise CharacterizationError(f"--devices {args.devices}; allowed: >= 1")
+    total = settings.samples(device.output_rate, 0.2) * args.devices
+    with tqdm(total=total, unit="sample", unit_scale=True, disable=args.no_progress, file=sys.stderr) as bar:
+
+        def advance(samples: int) -> None:
+            bar.update(samples * args.devices)
+
+        return characterize(device, args.devices, 0 if args.seed is None else args.seed, settings, progress=advance)
+
+
+def _live(args: argparse.Namespace, device: Device, settings: Settings) -> tuple[Characterization, str]:
+    from tqdm import tqdm
+
+    from gyro_sim.naming import IMU_DATA
+    from gyro_uq.characterize.live import LiveDeviceUnderTest
+    from gyro_uq.characterize.runner import characterize_device
+
+    if args.devices != 1:
+        raise CharacterizationError(f"--devices {args.devices} with --live; allowed: 1 (the node's device at NS)")
+    if args.seed is not None:
+        raise CharacterizationError("--seed with --live: the node's own seed parameter draws its device; omit --seed")
+    with LiveDeviceUnderTest(device, args.namespace, timeout=5.0 if args.timeout is None else args.timeout) as dut:
+        composition = (
+            f"Black box: the gyro_sim node {dut.target.node}, device namespace {dut.target.namespace}, over DDS; "
+            "the bench drives its /clock in lockstep and samples the input at the node's integration-step midpoints."
+        )
+        total = settings.samples(device.output_rate, 0.2)
+        with tqdm(total=total, unit="sample", unit_scale=True, disable=args.no_progress, file=sys.stderr) as bar:
+
+            def advance(samples: int) -> None:
+                bar.update(samples)
+
+            result = characterize_device(
+                dut,
+                settings,
+                seed=int(dut.parameters["seed"]),
+                progress=advance,
+                mode="live",
+                composition=composition,
+                context=dut.describe(),
+            )
+        return result, dut.target.topic(IMU_DATA)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the bench; returns the exit code (2 for bad input, with the reason on stderr)."""
     args = _parser().parse_args(argv)
     try:
-        if args.live or args.namespace is not None:
-            raise CharacterizationError(
-                "--live (black-box characterisation of a running node over DDS) is not yet available; "
-                "run without --live/--namespace for the offline bench on the physics core"
-            )
-        if args.devices < 1:
-            raise CharacterizationError(f"--devices {args.devices}; allowed: >= 1")
+        if not args.live and (args.namespace is not None or args.timeout is not None):
+            raise CharacterizationError("--namespace and --timeout belong to --live; add --live or drop them")
         device = load_bench_device(args.device)
         settings = QUICK if args.quick else FULL
         if args.allan_duration is not None:
             settings = dataclasses.replace(settings, allan_duration=args.allan_duration)
         if args.tau_max is not None:
             settings = dataclasses.replace(settings, tau_max=args.tau_max)
-        from tqdm import tqdm
-
-        total = settings.samples(device.output_rate, 0.2) * args.devices
-        with tqdm(total=total, unit="sample", unit_scale=True, disable=args.no_progress, file=sys.stderr) as bar:
-
-            def advance(samples: int) -> None:
-                bar.update(samples * args.devices)
-
-            result = characterize(device, args.devices, args.seed, settings, progress=advance)
-        write_outputs(result, args.out)
+        check_record(settings.allan_duration, settings.tau_max or settings.allan_duration / 3.0)
+        if args.live:
+            result, topic = _live(args, device, settings)
+            write_outputs(result, args.out, rostopic=topic)
+        else:
+            write_outputs(_offline(args, device, settings), args.out)
     except CharacterizationError as error:
         print(f"gyro_characterize: error: {error}", file=sys.stderr)
         return 2
