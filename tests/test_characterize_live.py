@@ -1,0 +1,252 @@
+"""``gyro_characterize --live``: the bench against a running gyro_sim node, checked against the offline bench.
+
+The ROS-free lockstep arithmetic (gyro_uq.characterize.live_plan) is checked against the node's own code:
+its sample clock (gyro_sim.realtime.SampleClock) and its input buffer (gyro_sim.rate_input), which are what
+the live bench has to agree with. The end-to-end test starts a node configured as the device of the offline
+run (the thesis device at 200 Hz, one integration step per sample) and compares the two datasheets.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from node_processes import running
+from rclpy.context import Context
+from rclpy.serialization import serialize_message
+from rclpy.signals import SignalHandlerOptions
+
+from gyro_sim.core.rate_profiles import SinusoidalRate
+from gyro_sim.messages import imu_message
+from gyro_sim.rate_input import TimestampedRateBuffer
+from gyro_sim.realtime import SampleClock
+from gyro_uq.bag.cdr import extract_imu_rate_valid
+from gyro_uq.characterize.cli import main
+from gyro_uq.characterize.device_under_test import load_bench_device
+from gyro_uq.characterize.live_plan import SampleGrid, describe_stamps, expected_truth, plan_inputs
+from gyro_uq.characterize.runner import QUICK, characterize
+
+NODE = [str(Path(sys.executable).parent / "gyro_sim_node")]
+DISCOVERY = 60.0  # s: a first node start on a cold kernel cache compiles its map layout (tests/test_node_integration)
+
+# The thesis device at the node's default output rate: what the node below runs with its own defaults.
+DEVICE = """device: {name: thesis-200Hz, model: mass_spring, source: "thesis device at 200 Hz"}
+gyroscope:
+  rate_noise_density: 0.001 rad/s/sqrt(Hz)
+  bandwidth: 50 Hz
+  range: 2000 deg/s
+  output_rate: 200 Hz
+"""
+NODE_ARGS = (
+    *("-p", "use_sim_time:=true", "-p", "input_source:=vector3_stamped"),
+    *("-p", "output_rate:=200.0", "-p", "demodulator_bandwidth:=50.0", "-p", "rate_noise_density:=0.001"),
+    # One step per sample as the offline bench; one tick may catch up 100 samples: 100-sample lockstep steps.
+    *("-p", "decimation:=1", "-p", "max_samples_per_tick:=100", "-p", "qos_depth:=1000"),
+)
+
+
+# ---------------------------------------------------------------------------------------------- ROS-free
+
+
+@pytest.mark.parametrize("rate", [200.0, 300.0])
+def test_sample_grid_is_the_nodes_sample_clock(rate: float) -> None:
+    """Stamps, step midpoints and the due rule of SampleGrid equal the node's SampleClock (300 Hz: P not whole ns).
+
+    Power: a grid off by one slot, midpoints at the step starts (h/2 early), or a clock value that makes the
+    next sample due too would each differ from the node's clock by >= half a step.
+    """
+    decimation = 4
+    clock = SampleClock(rate, max_catch_up=10.0, max_samples_per_tick=1000)
+    start = 1_234_567_891
+    clock.plan(start)  # anchors the grid
+    plan = clock.plan(start + 3_000_000_000)
+    node_stamps = np.array(clock.stamps_ns(plan))
+    assert clock.anchor_ns is not None
+    node_midpoints = clock.anchor_ns + clock.step_times(plan, decimation) * 1e9
+    grid = SampleGrid(int(node_stamps[0]), rate, decimation)
+    assert np.max(np.abs(grid.stamps(0, plan.samples) - node_stamps)) <= 1
+    assert np.max(np.abs(grid.step_midpoints(0, plan.samples) - node_midpoints)) <= 2
+    slots, on_grid = grid.slots_of(node_stamps)
+    np.testing.assert_array_equal(slots, np.arange(plan.samples))
+    assert on_grid.all() and not grid.slots_of(node_stamps[:1] + 7)[1][0]
+    # clock_for(slot) makes exactly that slot the newest one due on the node's clock.
+    target = plan.samples - 1 + 5
+    more = clock.plan(grid.clock_for(target))
+    assert more.samples == 5 and abs(clock.stamps_ns(more)[-1] - grid.stamp(target)) <= 1
+
+
+def _buffer_rates(stamps, rates, midpoints: np.ndarray) -> np.ndarray:
+    """The rate the node reads at its step midpoints from these input samples (gyro_sim.rate_input)."""
+    buffer = TimestampedRateBuffer()
+    for stamp, value in zip(stamps, rates, strict=True):
+        assert buffer.push(int(stamp), float(value))
+    origin = int(midpoints[0]) - 1000
+    return buffer.sample((midpoints - origin) * 1e-9, origin)[0]
+
+
+def test_planned_inputs_give_the_profile_at_every_step_through_the_nodes_buffer() -> None:
+    """A sine is sampled at every midpoint, a constant once per chunk; the node's buffer reads the profile exactly.
+
+    Power: a stride too coarse for the sine (every 2nd midpoint) misreads it by 1e-3 of its amplitude at this
+    step; dropping a record's first midpoint would carry the previous record's 5 rad/s into its first steps.
+    """
+    grid = SampleGrid(1_000_000_000, 200.0, 5)
+    midpoints = grid.step_midpoints(1, 40)
+    t = (midpoints - (grid.stamp(1) - 5_000_000)) * 1e-9
+    sine = SinusoidalRate(3.0, 7.0).rate(t)
+    stamps, values = plan_inputs(midpoints, sine, (int(midpoints[0]) - 1_000_000, 5.0), record_start=True)
+    assert stamps.size == midpoints.size
+    seen = _buffer_rates(np.r_[midpoints[0] - 1_000_000, stamps], np.r_[5.0, values], midpoints)
+    np.testing.assert_allclose(seen, sine, rtol=0, atol=1e-12)
+    coarse = np.interp(midpoints, midpoints[1::2], sine[1::2])
+    assert np.max(np.abs(coarse - sine)) > 1e-3 * 3.0
+
+    constant = np.full(midpoints.size, 1.0)
+    stamps, values = plan_inputs(midpoints, constant, (int(midpoints[0]) - 1_000_000, 5.0), record_start=True)
+    assert stamps.size == 2  # the record's first and the chunk's last midpoint
+    seen = _buffer_rates(np.r_[midpoints[0] - 1_000_000, stamps], np.r_[5.0, values], midpoints)
+    np.testing.assert_array_equal(seen, constant)
+    within = plan_inputs(midpoints, constant, (int(midpoints[0]) - 1_000_000, 1.0), record_start=False)
+    assert within[0].size == 1  # a constant continued: the chunk's last midpoint alone
+
+
+def test_expected_truth_is_the_nodes_mean_input_per_sample() -> None:
+    """expected_truth equals the mean over each sample's steps of the node's buffer reading (5 steps a sample)."""
+    grid = SampleGrid(5_000_000_000, 200.0, 5)
+    midpoints = grid.step_midpoints(1, 12)
+    knots = np.array([midpoints[0] - 3_000_000, midpoints[7], midpoints[33], midpoints[-1]])
+    rates = np.array([0.5, -2.0, 4.0, 4.0])
+    node = _buffer_rates(knots, rates, midpoints).reshape(12, 5).mean(axis=1)
+    np.testing.assert_allclose(expected_truth(knots, rates, midpoints, 5), node, rtol=1e-12, atol=1e-12)
+
+
+def test_describe_stamps_joins_runs() -> None:
+    text = describe_stamps([3_005_000_000, 3_000_000_000, 3_010_000_000, 7_000_000_001])
+    assert text == "3.000000000–3.010000000, 7.000000001 s (4 samples)"
+    assert describe_stamps([]) == "none"
+
+
+def test_imu_rate_validity_from_cdr_bytes_matches_the_message() -> None:
+    """extract_imu_rate_valid reads angular_velocity_covariance[0] ≠ −1 from rclpy's own serialization."""
+    messages, expected = [], []
+    for frame, invalid in (("imu_link", False), ("x", True), ("a_longer_frame_id", False), ("", True)):
+        msg = imu_message(10**9 + len(frame), frame, 0.25, 1e-6, 100.0)
+        if invalid:
+            msg.angular_velocity_covariance[0] = -1.0
+        messages.append(serialize_message(msg))
+        expected.append(not invalid)
+    np.testing.assert_array_equal(extract_imu_rate_valid(messages), expected)
+
+
+def test_procedures_and_offline_command_import_no_ros() -> None:
+    """The procedures shared by both benches, and the offline command, load no rclpy (the DDS part is live.py)."""
+    code = (
+        "import sys, gyro_uq.characterize.runner, gyro_uq.characterize.cli, gyro_uq.characterize.live_plan;"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('rclpy', 'sensor_msgs', 'rosidl_runtime_py')))"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert result.stdout.strip() == "[]"
+
+
+# ---------------------------------------------------------------------------------------------- live
+
+
+def _wait_until_published(topic: str, timeout: float) -> bool:
+    context = Context()
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = rclpy.create_node(f"live_test_probe_{os.getpid()}", context=context)
+        deadline = time.monotonic() + timeout
+        while node.count_publishers(topic) == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        return node.count_publishers(topic) > 0
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+@pytest.fixture(scope="module")
+def live_node() -> Iterator[None]:
+    """The node, up (its imu/data in the graph) before a test starts the bench's own discovery timeout."""
+    with running(NODE, *NODE_ARGS) as process:
+        assert _wait_until_published("/imu/data", DISCOVERY), "the node did not come up"
+        yield
+        assert process.poll() is None, "the node died during the test"
+
+
+def _figures(path: Path) -> dict:
+    return json.loads(path.read_text())
+
+
+@pytest.mark.dds
+def test_live_datasheet_agrees_with_the_offline_one(live_node: None, tmp_path: Path) -> None:
+    """Live quick run against the node, offline run of the same device and seed: the figures agree.
+
+    Agreement: N and both scale factors within the combined 95 % uncertainties of the two runs; −3 dB bandwidth
+    and group delay within 2 % (their datasheet tolerance) of each other and of the specification. The node
+    holds its input at each step's midpoint (with the slope) where the offline core integrates the profile
+    exactly within the step; at one step per sample that raises the thesis device's −3 dB point by 1.3 %
+    (0.06 % at the node's default 5 steps). Power: a rate-table input that reached the node a step late or
+    was held from the previous point shifts the scale factor by far more than the 16 ppm uncertainty; a
+    one-sample misalignment of input and output stamps moves the group delay by 5 ms, 28 % of it; a sample
+    lost or an input that arrived late stops the run (exit 1) before any figure is written. Turn-on, tumble
+    and temperature cannot be given to this node: their rows must say so, with no value.
+    """
+    device_file = tmp_path / "thesis200.yaml"
+    device_file.write_text(DEVICE)
+    out = tmp_path / "live"
+    quick = ["--quick", "--allan-duration", "30", "--timeout", str(DISCOVERY)]
+    assert main(["--live", "--device", str(device_file), *quick, "--out", str(out), "--no-progress"]) == 0
+    live = _figures(out / "datasheet.json")
+    assert live["mode"] == "live" and live["context"]["node"] == "/gyro_sim"
+    assert "rostopic: /imu/data" in (out / "imu.yaml").read_text()
+
+    settings = dataclasses.replace(QUICK, allan_duration=30.0)
+    offline = {row.key: vars(row) for row in characterize(load_bench_device(str(device_file)), 1, 0, settings).rows}
+    rows = live["figures"]
+    for key in ("angle_random_walk", "scale_factor_error", "raw_scale_factor_error"):
+        a, b = rows[key], offline[key]
+        assert abs(a["mean"] - b["mean"]) <= math.hypot(a["uncertainty"], b["uncertainty"]), (key, a, b)
+        assert a["uncertainty"] <= 1.5 * b["uncertainty"], (key, a, b)  # the live record is as long as offline
+    for key in ("bandwidth", "group_delay"):
+        a, b = rows[key], offline[key]
+        assert abs(a["mean"] / b["mean"] - 1.0) <= 0.02, (key, a["mean"], b["mean"])
+        assert a["status"] == "pass", (key, a)
+    assert rows["angle_random_walk"]["status"] in ("pass", "inconclusive")
+    reasons = {
+        "turn_on_repeatability": "the node has no turn_on_seed parameter",
+        "g_sensitivity_x": "input_source is vector3_stamped",
+        "g_sensitivity_z": "input_source is vector3_stamped",
+        "bias_temperature_coefficient": "the node has no temperature parameter",
+        "scale_factor_temperature_coefficient": "the node has no temperature parameter",
+    }
+    for key, reason in reasons.items():
+        row = rows[key]
+        assert row["status"] == "not measured" and math.isnan(row["mean"]) and row["devices"] == [], row
+        assert row["note"].startswith("not measured live: ") and reason in row["note"], row
+
+
+@pytest.mark.dds
+def test_live_with_a_namespace_nobody_publishes_exits_2_naming_it_and_those_that_do(
+    live_node: None, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    """--namespace without an imu/data publisher: exit 2 within the timeout, naming it and the namespaces found."""
+    device_file = tmp_path / "thesis200.yaml"
+    device_file.write_text(DEVICE)
+    started = time.monotonic()
+    probe = ["--live", "--device", str(device_file), "--namespace", "gyro_404", "--timeout", "2"]
+    code = main([*probe, "--out", str(tmp_path / "x"), "--no-progress"])
+    elapsed = time.monotonic() - started
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert "/gyro_404/imu/data" in err and "namespaces that publish imu/data: ['/']" in err, err
+    assert elapsed < 10.0
