@@ -92,7 +92,11 @@ _LIVE_INPUTS = ("vector3_stamped", "imu")
 _RECEIVE_DEPTH = 10_000  # the bench's subscription history [messages]: far above one step's samples
 _CLOCK_RETRY_S = 0.5  # re-publish /clock (best effort in the node) after this long without progress
 _BARRIER_BATCH = 400  # parameter-service requests in flight at once (the node's service queue holds 1000)
+# Input samples per lockstep step, at most: the node's input subscription is best effort, and a burst of
+# 500 lost one sample in a trial run (the truth check stopped it); 64 keep the middleware's queues short.
+_INPUT_BURST = 64
 _POLL_S = 0.05  # spin timeout while setting up [s]
+_UNKNOWN_NAME, _UNKNOWN_NAMESPACE = "_NODE_NAME_UNKNOWN_", "_NODE_NAMESPACE_UNKNOWN_"  # rmw: node not discovered yet
 _TAKE_PAUSE_S = 0.0003  # pause between takes while the node works [s]: short against one step, long for a CPU
 
 
@@ -126,6 +130,11 @@ class LiveTarget:
     def topic(self, name: str) -> str:
         """A topic of the device, fully qualified."""
         return join_topic(self.namespace, name)
+
+
+def _known(endpoint: Any) -> bool:
+    """Whether an endpoint's node is discovered (rmw names it ``_NODE_NAME_UNKNOWN_`` until then)."""
+    return endpoint.node_name != _UNKNOWN_NAME and _UNKNOWN_NAMESPACE not in endpoint.node_namespace
 
 
 def _unused(message: bytes) -> None:
@@ -217,13 +226,17 @@ class LiveDeviceUnderTest:
         return True
 
     def _imu_publishers(self) -> dict[str, list[Any]]:
-        """Namespace → publishers of every ``imu/data`` (sensor_msgs/msg/Imu) topic in the graph."""
+        """Namespace → publishers of every ``imu/data`` (sensor_msgs/msg/Imu) topic in the graph.
+
+        A publisher whose node is not known yet (its endpoint discovered before its node's name) is left out
+        until it is.
+        """
         found = {}
         suffix = "/" + IMU_DATA
         for name, types in self._node.get_topic_names_and_types():
             if name.endswith(suffix) and "sensor_msgs/msg/Imu" in types:
                 publishers = self._node.get_publishers_info_by_topic(name)
-                if publishers:
+                if publishers and all(_known(p) for p in publishers):
                     found[normalize_namespace(name[: -len(suffix)])] = publishers
         return found
 
@@ -598,7 +611,7 @@ class LiveDeviceUnderTest:
         grid = self._grid
         assert grid is not None
         record_start_ns = grid.stamp(self._last_slot + 1) - round(grid.period_ns)
-        input_room = max(1, int(self.parameters["qos_depth"]) // 2)
+        input_room = max(1, min(_INPUT_BURST, int(self.parameters["qos_depth"]) // 2))
         parts: dict[str, list[NDArray[np.float64]]] = {IMU_DATA: [], IMU_DATA_RAW: [], TRUTH_RATE: []}
         done = 0
         while done < samples:
