@@ -12,8 +12,9 @@ To read what runs for a configuration::
 
     .venv/bin/python -m gyro_sim.core.show_kernel --model ring --output-rate 200 --decimation 5
 
-The kernel advances every block of eight instances by K steps: per step, the felt rate (input, bias,
-drift, held white noise, clipped to the full-scale range), the demodulation integrals and the new state
+The kernel advances every block of eight instances by K steps: per step, the felt rate (input times the
+sample's scale, bias, drift, held white noise, the sample's input-referred error; clipped to the full-scale
+range), the demodulation integrals and the new state
 as polynomials in u = Ω/Ω_max (plus the Ω' term, Euler and slope within the step, a polynomial in u
 too, when any lane has a moving rate), the Butterworth section on
 the demodulated phasors, and per output sample the raw and calibrated rate and the quadrature.
@@ -43,7 +44,8 @@ def _step_body(entries: Sequence[tuple[int, int, int, int]], rows: dict[str, int
     """
     r = {name: _row(index) for name, index in rows.items()}
     lines = [
-        f"omega = rate_k + {r['base']} + {r['bias']} + {r['drift']} + {r['noise']} * {r['noise_scale']}",
+        f"omega = (rate_k + {r['base']}) * {r['scale']} + {r['bias']} + {r['drift']}"
+        f" + {r['noise']} * {r['noise_scale']} + {r['error']}",
         f"{r['saturated']} += 1.0 if (omega > rate_range or omega < -rate_range) else 0.0",
         "omega = min(max(omega, -rate_range), rate_range)",
         f"{r['sum_rate']} += omega",
@@ -51,7 +53,12 @@ def _step_body(entries: Sequence[tuple[int, int, int, int]], rows: dict[str, int
     ]
     lines += [f"y{j} = {r[f'x{j}']}" for j in range(6)]
     # Each term's weight: 1 for the map, then the slope (per lane), curvature and cubic (shared).
-    coefficient = {0: None, 1: f"dot_k + {r['base_dot']}", 2: "curvature_k", 3: "cubic_k"}
+    coefficient = {
+        0: None,
+        1: f"(dot_k + {r['base_dot']}) * {r['scale']}",
+        2: f"curvature_k * {r['scale']}",
+        3: f"cubic_k * {r['scale']}",
+    }
     terms = sorted({t for t, _, _, _ in entries if t == 0 or moving})
     started: set[int] = set()
     for term in terms:
@@ -119,7 +126,7 @@ RENORMALISE_EVERY = {renormalise}
 def advance_blocks(
     buf, count, base, base_dot, base_shape, step_index0, step, rate_range, decimation, sos, nominal_re, nominal_im,
     inv_nominal, out_raw, out_rate, out_quad, out_sense, out_drive, out_sense_filtered, out_drive_filtered,
-    out_felt, carrier,
+    out_felt, carrier, rate_error, rate_scale,
 ):
     n_blocks = buf.shape[0]
     n_steps = base.shape[1]
@@ -134,6 +141,8 @@ def advance_blocks(
     want_drive = out_drive.shape[1] > 0
     want_sense_filtered = out_sense_filtered.shape[1] > 0
     want_drive_filtered = out_drive_filtered.shape[1] > 0
+    has_error = rate_error.shape[1] > 0
+    has_scale = rate_scale.shape[1] > 0
     inv_range = 1.0 / rate_range
     inv_decimation = 1.0 / decimation
     first_sample = step_index0 // decimation  # step_index0 is a whole number of output samples
@@ -170,6 +179,14 @@ def advance_blocks(
                 else:
                     for lane in range({lanes}):
                         {noise} = {spare}
+            if pending == 0:
+                # The input-referred sensor error and scale of this output sample (held over its steps).
+                if has_error:
+                    for lane in range(lanes):
+                        {error} = rate_error[first + lane, m]
+                if has_scale:
+                    for lane in range(lanes):
+                        {scale} = rate_scale[first + lane, m]
             if drifting:
                 t = (index + 0.5) * step
                 for lane in range({lanes}):

@@ -31,7 +31,7 @@ from gyro_sim.core.stepping import (
     skipped_coefficient_size,
 )
 
-__all__ = ["DEFAULT_RATE_RANGE", "OUTPUTS", "RATE_OUTPUTS", "GyroOutput", "GyroSimulator"]
+__all__ = ["DEFAULT_RATE_RANGE", "OUTPUTS", "RATE_OUTPUTS", "GyroOutput", "GyroSimulator", "rate_within_steps"]
 
 _PHASOR_OUTPUTS = ("sense_phasor", "drive_phasor", "sense_filtered", "drive_filtered")
 RATE_OUTPUTS = ("rate", "raw_rate", "quadrature", "felt_rate")
@@ -90,7 +90,7 @@ class GyroOutput:
 _GAUSS_NODES, _GAUSS_WEIGHTS = np.polynomial.legendre.leggauss(5)  # exact to degree 9 over a step
 
 
-def _rate_within_steps(
+def rate_within_steps(
     profile: RateProfile, t_mid: NDArray[np.float64], step: float
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Mean, slope and (curvature, cubic) Legendre coefficients of a profile over each step.
@@ -173,6 +173,7 @@ class GyroSimulator:
         self.step = 1.0 / (self.output_rate * self.decimation)
         self.population = population
         self.state_space: GyroStateSpace = state_space(population.model, count=None, **population.parameters)
+        self.tuned_parameters: dict[str, NDArray[np.float64]] = dict(population.parameters)
         self.drift_noise = validate_batch(DRIFT_NOISE_SPECS, population.drift_noise, population.count)
         self.demodulator_bandwidth = float(demodulator_bandwidth)
         self._section = lowpass_section(demodulator_bandwidth, self.step, 1.0 / self.output_rate)
@@ -193,6 +194,8 @@ class GyroSimulator:
         blocks = self._blocks
         assert blocks is not None
         blocks.set("x5", 1.0)  # (sin, cos) of the drive phase at t = 0 are (0, 1)
+        blocks.set("scale", 1.0)
+        self._sensor_error_held: bool = False  # whether the kernel's error/scale rows hold an advance's values
         self._write_drift_noise()
         blocks.set("sf_re", self.ratio_scale_factor.real)
         blocks.set("sf_im", self.ratio_scale_factor.imag)
@@ -362,9 +365,31 @@ class GyroSimulator:
                 out[name] = array
         return out
 
+    def retune(self, parameters: Mapping[str, ArrayLike]) -> None:
+        """Rebuild the step maps for new resonator parameter values (e.g. at another temperature).
+
+        ``parameters`` maps names of the population's resonator parameters to scalars or (N,) arrays; names
+        not given keep their current values. The calibration (scale factor and rest ratio of the
+        demodulated rate) stays the factory one, so what the change does to scale factor, quadrature and
+        bias shows in the output as it would in a part. The state is kept: the resonator responds to the
+        change from its current motion.
+        """
+        unknown = sorted(set(parameters) - set(self.population.parameters))
+        if unknown:
+            allowed = sorted(self.population.parameters)
+            raise ValueError(f"retune names unknown parameter(s) {unknown}; allowed: {allowed}")
+        values = dict(self.tuned_parameters)
+        for name, value in parameters.items():
+            values[name] = np.broadcast_to(np.asarray(value, dtype=np.float64), (self.count,)).copy()
+        tuned = state_space(self.population.model, count=None, **values)  # validates every value
+        self.tuned_parameters = {name: tuned.parameters[name] for name in values}
+        if not self.parameter_drift:
+            self._discretize(tuned)
+        # Under parameter drift the next advance rebuilds the maps from the tuned values.
+
     def _drifted_state_space(self, time: float) -> GyroStateSpace:
         growth = np.expm1(self.drift_noise["drift_exponent"] * time)
-        values = dict(self.population.parameters)
+        values = dict(self.tuned_parameters)
         for name, coefficient in self.parameter_drift.items():
             values[name] = values[name] + coefficient * growth
         return state_space(self.population.model, count=None, **values)
@@ -403,6 +428,8 @@ class GyroSimulator:
         *,
         record_carrier: bool = False,
         outputs: Collection[str] | None = None,
+        rate_error: ArrayLike | None = None,
+        rate_scale: ArrayLike | None = None,
     ) -> GyroOutput:
         """Advance all instances by ``samples`` output samples.
 
@@ -423,6 +450,13 @@ class GyroSimulator:
             the others are None. With thousands of instances at 1 kHz, writing all eight arrays
             (96 bytes per instance and sample) costs several times the physics; ``RATE_OUTPUTS`` or just
             ``("rate",)`` keep a Monte Carlo run compute-bound.
+        rate_error : array of shape (N, samples), optional
+            Input-referred sensor error per instance and output sample [rad/s] (the IEEE 952 terms of
+            :class:`~gyro_sim.core.errors.ErrorModel`): added to the rate the resonator feels, held over the
+            sample's integration steps like the white noise. ``felt_rate`` includes it.
+        rate_scale : array of shape (N, samples), optional
+            Input-referred scale factor per instance and output sample (dimensionless, 1 = none): the input
+            rate and its within-step slope and shape terms are multiplied by it before the errors are added.
         """
         samples = check_count("samples", samples)
         wanted = frozenset(OUTPUTS if outputs is None else outputs)
@@ -433,7 +467,7 @@ class GyroSimulator:
         t_mid = np.asarray((self.step_index + np.arange(steps) + 0.5) * self.step, np.float64)
         if hasattr(rate, "rate") and hasattr(rate, "rate_dot"):
             # RateProfile is a structural protocol (duck-typed, not checkable at run time).
-            base, base_dot, base_shape = _rate_within_steps(cast(RateProfile, rate), t_mid, self.step)
+            base, base_dot, base_shape = rate_within_steps(cast(RateProfile, rate), t_mid, self.step)
         else:
             base_shape = np.zeros((2, 0))
             base = np.atleast_2d(np.asarray(rate, dtype=np.float64))
@@ -449,6 +483,13 @@ class GyroSimulator:
             raise ValueError("input rate contains NaN or infinite values; every sample must be finite")
         if record_carrier:
             self._check_carrier_resolution()
+        error = self._per_sample("rate_error", rate_error, samples)
+        scale = self._per_sample("rate_scale", rate_scale, samples)
+        if self._sensor_error_held and (error.shape[1] == 0 or scale.shape[1] == 0):
+            # An advance without them must not reuse the previous advance's last values.
+            self._lanes.set("error", 0.0)
+            self._lanes.set("scale", 1.0)
+        self._sensor_error_held = error.shape[1] > 0 or scale.shape[1] > 0
         if self.parameter_drift:
             parts = []
             done = 0
@@ -461,7 +502,19 @@ class GyroSimulator:
                 count = min(samples - done, self._update_samples - sample_index % self._update_samples)
                 columns = slice(done * self.decimation, (done + count) * self.decimation)
                 shape = base_shape[:, columns] if base_shape.shape[1] else base_shape
-                parts.append(self._run(count, base[:, columns], base_dot[:, columns], shape, record_carrier, wanted))
+                held = slice(done, done + count)
+                parts.append(
+                    self._run(
+                        count,
+                        base[:, columns],
+                        base_dot[:, columns],
+                        shape,
+                        record_carrier,
+                        wanted,
+                        error[:, held] if error.shape[1] else error,
+                        scale[:, held] if scale.shape[1] else scale,
+                    )
+                )
                 done += count
             # Every field joined by name (None stays None: the same outputs were asked of each part).
             joined: dict[str, Any] = {
@@ -471,7 +524,18 @@ class GyroSimulator:
                 for f in fields(GyroOutput)
             }
             return GyroOutput(**joined)
-        return self._run(samples, base, base_dot, base_shape, record_carrier, wanted)
+        return self._run(samples, base, base_dot, base_shape, record_carrier, wanted, error, scale)
+
+    def _per_sample(self, name: str, values: ArrayLike | None, samples: int) -> NDArray[np.float64]:
+        """An (N, samples) per-instance, per-sample input as a C-contiguous array; (N, 0) when absent."""
+        if values is None:
+            return np.empty((self.count, 0))
+        array = np.ascontiguousarray(values, dtype=np.float64)
+        if array.shape != (self.count, samples):
+            raise ValueError(f"{name} has shape {array.shape}; expected ({self.count}, {samples}) (instances, samples)")
+        if not np.all(np.isfinite(array)):
+            raise ValueError(f"{name} contains NaN or infinite values; every sample must be finite")
+        return array
 
     def _run(
         self,
@@ -481,6 +545,8 @@ class GyroSimulator:
         base_shape: NDArray[np.float64],
         record_carrier: bool,
         outputs: frozenset[str],
+        rate_error: NDArray[np.float64],
+        rate_scale: NDArray[np.float64],
     ) -> GyroOutput:
         steps = samples * self.decimation
         n = self.count
@@ -515,6 +581,8 @@ class GyroSimulator:
             arrays["drive_filtered"],
             arrays["felt_rate"],
             carrier,
+            np.ascontiguousarray(rate_error),
+            np.ascontiguousarray(rate_scale),
         )
         first = self.step_index
         self.step_index += steps

@@ -53,7 +53,7 @@ __all__ = [
 
 RENORMALISE_EVERY = 1 << 16
 KERNEL_CACHE_ENV = "GYRO_SIM_KERNEL_CACHE"
-KERNEL_VERSION = 2  # part of the generated file's name: bump when the template's meaning changes
+KERNEL_VERSION = 3  # part of the generated file's name: bump when the template's meaning changes
 
 _FIXED_ROWS = (
     # state: drive and sense positions and velocities, then (sin, cos) of the drive phase
@@ -69,8 +69,9 @@ _FIXED_ROWS = (
     "mean_zs_re", "mean_zs_im", "mean_zd_re", "mean_zd_im", "mean_rate",
     # per-instance constants
     "bias", "noise_scale", "drift_c", "drift_a", "sf_re", "sf_im", "inv_sf_sq", "rest_re", "rest_im", "key",
-    # scratch: the held noise normal and its pair, drift, per-instance input rate, saturation count
-    "noise", "spare", "drift", "base", "base_dot", "saturated",
+    # scratch: the held noise normal and its pair, drift, per-instance input rate, saturation count,
+    # and the input-referred sensor error and scale of the current output sample (held over its steps)
+    "noise", "spare", "drift", "base", "base_dot", "saturated", "error", "scale",
     "out_raw", "out_rate", "out_quad",
 )  # fmt: skip
 ROWS = {name: index for index, name in enumerate(_FIXED_ROWS)}

@@ -19,6 +19,14 @@ Datasheet file (every value "<number> <unit>", or a mapping ``{value: ..., sourc
       range: 2000 deg/s                        # the full-scale range
       output_rate: 1000 Hz
     resonator: {drive_natural_frequency: 25 kHz, drive_quality_factor: 1000, ...}   # MODEL_SPECS names
+    resonator_thermal:                         # the physics' temperature coefficients (thermal.py)
+      frequency_coefficient: -30 ppm/K
+      quality_factor_coefficient: -0.2 %/K
+      differential_frequency_coefficient: 0 ppm/K
+      differential_frequency_coefficient_spread: 2 ppm/K
+    triad:                                     # axes xyz only
+      misalignment_stddev: 1 mrad              # off-diagonal draws per device
+      misalignment: [[0, 0.001, 0], [0, 0, 0], [0, 0, 0]]   # systematic cross-axis matrix (optional)
 
 Kalibr file: ``gyroscope_noise_density`` [rad/s/√Hz], ``gyroscope_random_walk`` [rad/s²/√Hz],
 ``update_rate`` [Hz] as bare numbers (Kalibr's convention); its accelerometer keys and ``rostopic`` are
@@ -37,7 +45,7 @@ from typing import Any
 
 import yaml
 
-from gyro_sim.core.errors import ERROR_MODEL_SPECS
+from gyro_sim.core.errors import ERROR_MODEL_SPECS, ResonatorThermalModel
 from gyro_sim.core.parameters import DRIFT_NOISE_SPECS
 from gyro_sim.core.resonators import MODEL_SPECS
 from gyro_sim.core.simulator import DEFAULT_RATE_RANGE
@@ -96,6 +104,12 @@ class Device:
         [Hz], [rad/s], [Hz].
     sources : dict
         Field → citation text from the file.
+    thermal : ResonatorThermalModel
+        Temperature coefficients of the resonator physics (reference temperature: the gyroscope's).
+    misalignment_stddev : float
+        Triads: standard deviation of each off-diagonal cross-axis element [rad].
+    misalignment : tuple of three tuples, or None
+        Triads: the systematic cross-axis matrix E (dimensionless).
     """
 
     name: str
@@ -107,6 +121,9 @@ class Device:
     rate_range: float
     output_rate: float
     sources: dict[str, str] = field(default_factory=dict)
+    thermal: ResonatorThermalModel = field(default_factory=ResonatorThermalModel)
+    misalignment_stddev: float = 0.0
+    misalignment: tuple[tuple[float, ...], ...] | None = None
 
 
 def preset_names() -> list[str]:
@@ -154,9 +171,10 @@ def _check_value(name: str, si: float, raw: Any, unit: str) -> float:
 
 
 def _from_datasheet(data: Mapping[str, Any], base: Device, origin: str) -> Device:
-    unknown = sorted(set(data) - {"device", "gyroscope", "resonator", "drift"})
+    sections = {"device", "gyroscope", "resonator", "drift", "resonator_thermal", "triad"}
+    unknown = sorted(set(data) - sections)
     if unknown:
-        raise ValueError(f"{origin}: unknown section(s) {unknown}; allowed: device, gyroscope, resonator, drift")
+        raise ValueError(f"{origin}: unknown section(s) {unknown}; allowed: {sorted(sections)}")
     header = data.get("device") or {}
     model = str(header.get("model", base.model))
     if model not in MODEL_SPECS:
@@ -208,7 +226,71 @@ def _from_datasheet(data: Mapping[str, Any], base: Device, origin: str) -> Devic
             resonator[key] = specs[key].validate(si)
         except ValueError as error:
             raise ValueError(f"{key}={raw!r}: {error}") from None
-    return Device(str(header.get("name", origin)), model, errors, drift, resonator, sources=sources, **scalars)
+    thermal = _thermal_section(data.get("resonator_thermal") or {}, errors["reference_temperature"], origin)
+    stddev, matrix = _triad_section(data.get("triad") or {}, origin)
+    return Device(
+        str(header.get("name", origin)),
+        model,
+        errors,
+        drift,
+        resonator,
+        sources=sources,
+        thermal=thermal,
+        misalignment_stddev=stddev,
+        misalignment=matrix,
+        **scalars,
+    )
+
+
+_THERMAL_FIELDS = (
+    "frequency_coefficient",
+    "quality_factor_coefficient",
+    "differential_frequency_coefficient",
+    "differential_frequency_coefficient_spread",
+)
+
+
+def _thermal_section(section: Mapping[str, Any], reference: float, origin: str) -> ResonatorThermalModel:
+    unknown = sorted(set(section) - set(_THERMAL_FIELDS))
+    if unknown:
+        raise ValueError(f"{origin}: unknown resonator_thermal field(s) {unknown}; allowed: {list(_THERMAL_FIELDS)}")
+    values = {
+        key: parse_quantity(key, _value_and_source(entry)[0], "relative_temperature_coefficient")
+        for key, entry in section.items()
+    }
+    try:
+        return ResonatorThermalModel(**values, reference_temperature=reference)
+    except ValueError as error:
+        raise ValueError(f"{origin}: resonator_thermal: {error}") from None
+
+
+def _triad_section(section: Mapping[str, Any], origin: str) -> tuple[float, tuple[tuple[float, ...], ...] | None]:
+    from gyro_sim.core.part import MAX_MISALIGNMENT
+
+    unknown = sorted(set(section) - {"misalignment_stddev", "misalignment"})
+    if unknown:
+        raise ValueError(f"{origin}: unknown triad field(s) {unknown}; allowed: misalignment_stddev, misalignment")
+    stddev = 0.0
+    if "misalignment_stddev" in section:
+        raw = _value_and_source(section["misalignment_stddev"])[0]
+        stddev = parse_quantity("misalignment_stddev", raw, "angle")
+        if not 0.0 <= stddev <= MAX_MISALIGNMENT:
+            raise ValueError(
+                f"misalignment_stddev={raw!r} is {stddev:.4g} rad; allowed: 0 to {MAX_MISALIGNMENT} rad (a small "
+                "rotation)"
+            )
+    matrix = None
+    if "misalignment" in section:
+        raw = _value_and_source(section["misalignment"])[0]
+        ok = isinstance(raw, list) and len(raw) == 3 and all(isinstance(row, list) and len(row) == 3 for row in raw)
+        if not ok or any(isinstance(v, bool) or not isinstance(v, int | float) for row in raw for v in row):
+            raise ValueError(f"misalignment={raw!r}; allowed: a 3 x 3 list of bare numbers (dimensionless)")
+        if max(abs(float(v)) for row in raw for v in row) > MAX_MISALIGNMENT:
+            raise ValueError(
+                f"misalignment={raw!r} is not a small rotation; allowed: every element within ±{MAX_MISALIGNMENT}"
+            )
+        matrix = tuple(tuple(float(v) for v in row) for row in raw)
+    return stddev, matrix
 
 
 def _from_kalibr(data: Mapping[str, Any], base: Device, origin: str) -> Device:

@@ -78,7 +78,7 @@ UNITS: Mapping[str, Mapping[str, float]] = {
     "temperature": {"K": 1.0},  # degC is an offset, handled in parse_quantity
     "mass": {"kg": 1.0, "g": 1e-3, "mg": 1e-6, "ug": 1e-9},
     "force": {"N": 1.0, "mN": 1e-3, "uN": 1e-6, "nN": 1e-9},
-    "angle": {"rad": 1.0, "deg": _DEG},
+    "angle": {"rad": 1.0, "mrad": 1e-3, "urad": 1e-6, "deg": _DEG},
     "dimensionless": {"1": 1.0, "ppm": 1e-6, "%": 1e-2},
 }
 

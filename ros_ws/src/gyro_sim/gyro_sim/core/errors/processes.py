@@ -28,6 +28,7 @@ from numba import njit, prange
 from numpy.typing import NDArray
 
 from gyro_sim.core.random_streams import normal_pair
+from gyro_sim.core.simd import prefer_wide_vectors
 
 __all__ = ["GaussMarkovCoefficients", "advance_processes", "gauss_markov_initial"]
 
@@ -91,7 +92,90 @@ def gauss_markov_initial(keys: NDArray[np.uint64], sigma: NDArray[np.float64]) -
     return out
 
 
-@njit(cache=True, parallel=True)
+_LANES = 8  # SIMD width in float64 (a block's width is a multiple of it)
+_MAX_WIDTH = 64  # instances per block at most: long enough for LLVM to vectorise with run-time alias checks
+
+
+@njit(cache=True, parallel=True, error_model="numpy", boundscheck=False)
+def _advance_blocks(
+    first_sample: int,
+    samples: int,
+    gm_keys: NDArray[np.uint64],
+    gm_state: NDArray[np.float64],
+    gm_coefficients: NDArray[np.float64],
+    walk_keys: NDArray[np.uint64],
+    walk_state: NDArray[np.float64],
+    walk_step: NDArray[np.float64],
+    white_keys: NDArray[np.uint64],
+    white_sd: NDArray[np.float64],
+    out: NDArray[np.float64],
+) -> None:
+    # Block-major arrays, lanes last: (B, P, W), (B, P, 5, W) = (φ, innovation, mean gain, mean z1,
+    # mean z2), (B, W), out (B, samples, W). Each loop over a block's lanes starts at 0 on a block's own
+    # views: LLVM vectorises it (hash, logarithm, sine and cosine of normal_pair included) behind run-time
+    # overlap checks, which it does not do for a loop starting at a run-time offset. No fast-math: a lane
+    # computes the same bits in a vector or a scalar loop, so neither the width nor the block an instance
+    # lands in changes a bit.
+    n_processes = gm_keys.shape[1]
+    width = gm_keys.shape[2]
+    for block in prange(gm_keys.shape[0]):
+        prefer_wide_vectors()
+        keys = gm_keys[block]
+        state = gm_state[block]
+        coefficients = gm_coefficients[block]
+        w_keys = walk_keys[block]
+        w_state = walk_state[block]
+        w_step = walk_step[block]
+        n_keys = white_keys[block]
+        n_sd = white_sd[block]
+        sums = out[block]
+        walking = False
+        white = False
+        for lane in range(width):
+            walking = walking or w_step[lane] != 0.0
+            white = white or n_sd[lane] != 0.0
+        for k in range(samples):
+            pair = np.uint64(first_sample + k + 1)
+            total = sums[k]
+            for lane in range(width):
+                total[lane] = 0.0
+            for p in range(n_processes):
+                key = keys[p]
+                x_p = state[p]
+                c = coefficients[p]
+                for lane in range(width):
+                    z1, z2 = normal_pair(key[lane], pair)
+                    x = x_p[lane]
+                    total[lane] += c[2, lane] * x + c[3, lane] * z1 + c[4, lane] * z2
+                    x_p[lane] = c[0, lane] * x + c[1, lane] * z1
+            if walking:
+                for lane in range(width):
+                    z1, z2 = normal_pair(w_keys[lane], pair)
+                    total[lane] += w_state[lane] + w_step[lane] * (0.5 * z1 + _INV_SQRT12 * z2)
+                    w_state[lane] += w_step[lane] * z1
+            if white:
+                for lane in range(width):
+                    z1, _ = normal_pair(n_keys[lane], pair)
+                    total[lane] += n_sd[lane] * z1
+
+
+def _blocks(values: NDArray, width: int, blocks: int) -> NDArray:
+    """(N, ...) → (blocks, ..., width), padded with copies of instance 0 (never returned)."""
+    array = np.moveaxis(np.asarray(values), 0, -1)
+    pad = blocks * width - array.shape[-1]
+    if pad:
+        array = np.concatenate([array, np.repeat(array[..., :1], pad, axis=-1)], axis=-1)
+    shaped = array.reshape(*array.shape[:-1], blocks, width)
+    return np.ascontiguousarray(np.moveaxis(shaped, -2, 0))
+
+
+def _unblock(values: NDArray, n: int) -> NDArray:
+    """(blocks, ..., width) → (N, ...)."""
+    joined = np.moveaxis(values, 0, -2)
+    flat = joined.reshape(*joined.shape[:-2], joined.shape[-2] * joined.shape[-1])
+    return np.moveaxis(flat[..., :n], -1, 0)
+
+
 def advance_processes(
     first_sample: int,
     samples: int,
@@ -115,23 +199,28 @@ def advance_processes(
     and ``white_*`` are (N,); ``walk_step`` is K·√h and ``white_sd`` N/√h. The sum runs in a fixed order,
     so a run split into calls of any length gives the same bits.
     """
-    n_processes = gm_keys.shape[1]
-    for i in prange(gm_keys.shape[0]):
-        walk = walk_state[i]
-        for k in range(samples):
-            pair = np.uint64(first_sample + k + 1)
-            total = 0.0
-            for p in range(n_processes):
-                z1, z2 = normal_pair(gm_keys[i, p], pair)
-                x = gm_state[i, p]
-                total += mean_gain[i, p] * x + mean_z1[i, p] * z1 + mean_z2[i, p] * z2
-                gm_state[i, p] = phi[i, p] * x + innovation[i, p] * z1
-            if walk_step[i] != 0.0:
-                z1, z2 = normal_pair(walk_keys[i], pair)
-                total += walk + walk_step[i] * (0.5 * z1 + _INV_SQRT12 * z2)
-                walk += walk_step[i] * z1
-            if white_sd[i] != 0.0:
-                z1, _ = normal_pair(white_keys[i], pair)
-                total += white_sd[i] * z1
-            out[i, k] += total
-        walk_state[i] = walk
+    n = walk_state.shape[0]
+    if n == 0 or samples == 0:
+        return
+    width = min(_MAX_WIDTH, -(-n // _LANES) * _LANES)
+    blocks = -(-n // width)
+    gm_blocks = _blocks(gm_state, width, blocks)
+    walk_blocks = _blocks(walk_state, width, blocks)
+    coefficients = _blocks(np.stack([phi, innovation, mean_gain, mean_z1, mean_z2], axis=2), width, blocks)
+    sums = np.empty((blocks, samples, width))
+    _advance_blocks(
+        first_sample,
+        samples,
+        _blocks(gm_keys, width, blocks),
+        gm_blocks,
+        coefficients,
+        _blocks(walk_keys, width, blocks),
+        walk_blocks,
+        _blocks(walk_step, width, blocks),
+        _blocks(white_keys, width, blocks),
+        _blocks(white_sd, width, blocks),
+        sums,
+    )
+    gm_state[...] = _unblock(gm_blocks, n)
+    walk_state[...] = _unblock(walk_blocks, n)
+    out += sums.transpose(0, 2, 1).reshape(blocks * width, samples)[:n]

@@ -28,6 +28,7 @@ TERM_SALTS: dict[str, np.uint64] = {
     "white": np.uint64(0xE770B417E0000004),
     "turn_on": np.uint64(0xE7707D4F0B1A0005),
     "thermal": np.uint64(0xE770DE47A0C00006),
+    "misalignment": np.uint64(0xE7703A1C0A550007),
 }
 
 
