@@ -89,7 +89,13 @@ def test_descriptors_carry_description_range_and_read_only() -> None:
     assert NODE_PARAMETERS["model"].descriptor().additional_constraints == "one of: mass_spring, ring"
     runtime = sorted(p.name for p in NODE_PARAMETERS.values() if not p.read_only)
     assert runtime == sorted(
-        ["frame_id", *DRIFT_NOISE_SPECS, *(n for n in NODE_PARAMETERS if n.startswith("profile."))]
+        [
+            "frame_id",
+            "temperature",
+            "turn_on_seed",
+            *DRIFT_NOISE_SPECS,
+            *(n for n in NODE_PARAMETERS if n.startswith("profile.")),
+        ]
     )
 
 

@@ -39,6 +39,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from gyro_sim.core.part import GyroPart, draw_part_population
 from gyro_sim.core.population import Population
 from gyro_sim.core.simulator import GyroSimulator
 from gyro_sim.messages import ImuBatchEncoder, TruthEncoder
@@ -68,11 +69,11 @@ class SampleMessages:
     stamp_ns : int
         Sample time [ns].
     raw : list of bytes or None
-        sensor_msgs/Imu for ``imu/data_raw`` of each instance; None when shed under overload.
+        sensor_msgs/Imu for ``imu/data_raw`` of each device; None when shed under overload.
     demodulated : list of bytes
-        sensor_msgs/Imu for ``imu/data`` of each instance.
+        sensor_msgs/Imu for ``imu/data`` of each device.
     truth : bytes
-        geometry_msgs/Vector3Stamped true input rate, the same for every instance.
+        geometry_msgs/Vector3Stamped true input angular velocity, the same for every device.
     """
 
     stamp_ns: int
@@ -98,14 +99,11 @@ class GyroEmulator:
             raise ValueError(f"physics_threads={settings.physics_threads} exceeds the {available} cores available")
         numba.set_num_threads(settings.physics_threads)
         self.population: Population = settings.draw_population()
-        self.simulator = GyroSimulator(
-            self.population,
-            output_rate=settings.output_rate,
-            decimation=settings.decimation,
-            rate_range=settings.rate_range,
-            demodulator_bandwidth=settings.demodulator_bandwidth,
-            nominal=settings.design,
-        )
+        self.part = self._build_part(settings, self.population)
+        self.simulator: GyroSimulator = self.part.simulator
+        self.devices = settings.instances
+        self.axis_count = self.part.axis_count
+        self.temperature = settings.temperature  # [K]; from the parameter or the temperature_in topic
         self.noise = RateNoiseModel(
             self.simulator.state_space,
             self.simulator.step,
@@ -121,9 +119,12 @@ class GyroEmulator:
             angular_acceleration_limit=settings.input_angular_acceleration_limit,
             future_tolerance=settings.input_future_tolerance,
         )
-        self.input_buffer = TimestampedRateBuffer(guards=guards) if settings.input_source != "profile" else None
+        self.input_buffer = (
+            TimestampedRateBuffer(guards=guards, width=self.axis_count) if settings.input_source != "profile" else None
+        )
         self.input_messages_lost = 0  # reported by the middleware (QoS event message_lost)
-        count = self.population.count
+        self.dropped_temperatures = 0  # temperature_in messages that were not a temperature
+        count = self.population.count  # resonator instances: devices × axes
         self.settle_samples = np.ceil(
             settings.settle_time_constants * self.simulator.settling_time() * settings.output_rate
         ).astype(np.int64)
@@ -145,40 +146,76 @@ class GyroEmulator:
         self._build_encoders()
         self._warm_up()
 
-    def _warm_up(self) -> None:
-        """Load the compiled stepping kernel now, on a throw-away instance, not at the first timer tick."""
-        spare = GyroSimulator(
-            Population.draw(self.settings.model, 1, fixed=self.settings.design),
-            output_rate=self.settings.output_rate,
-            decimation=self.settings.decimation,
-            rate_range=self.settings.rate_range,
-            demodulator_bandwidth=self.settings.demodulator_bandwidth,
+    @staticmethod
+    def _build_part(settings: EmulatorSettings, population: Population) -> GyroPart:
+        return GyroPart(
+            population,
+            axes=settings.axes,
+            error_parameters=settings.error_parameters,
+            turn_on_seed=settings.turn_on_seed,
+            thermal=settings.thermal,
+            misalignment_stddev=settings.misalignment_stddev,
+            misalignment=settings.misalignment,
+            output_rate=settings.output_rate,
+            decimation=settings.decimation,
+            rate_range=settings.rate_range,
+            demodulator_bandwidth=settings.demodulator_bandwidth,
+            nominal=settings.design,
         )
-        spare.advance(1, np.zeros(self.settings.decimation), np.zeros(self.settings.decimation))
+
+    def _warm_up(self) -> None:
+        """Load the compiled kernels now (stepping, error processes), on a throw-away device, not at the first tick."""
+        settings = self.settings
+        spare = self._build_part(
+            settings, draw_part_population(settings.model, 1, axes=settings.axes, fixed=settings.design)
+        )
+        steps = settings.decimation
+        rate = np.zeros(steps) if self.axis_count == 1 else np.zeros((3, steps))
+        spare.advance(1, rate, np.zeros_like(rate), temperature=settings.temperature)
 
     @property
     def count(self) -> int:
+        """Resonator instances (devices × axes)."""
         return self.population.count
 
     def _build_encoders(self) -> None:
         demodulated, raw = self.noise.variances(self.simulator.drift_noise["rate_noise_density"])
-        self.rate_variance = demodulated
-        self.raw_rate_variance = raw
+        shape = (self.devices,) if self.axis_count == 1 else (self.devices, 3)
+        self.rate_variance = demodulated.reshape(shape)
+        self.raw_rate_variance = raw.reshape(shape)
         unsensed = self.settings.rate_range**2
-        self.demodulated_encoder = ImuBatchEncoder(self.settings.frame_id, demodulated, unsensed)
-        self.raw_encoder = ImuBatchEncoder(self.settings.frame_id, raw, unsensed)
+        axes = self.settings.axes
+        self.demodulated_encoder = ImuBatchEncoder(self.settings.frame_id, self.rate_variance, unsensed, axes)
+        self.raw_encoder = ImuBatchEncoder(self.settings.frame_id, self.raw_rate_variance, unsensed, axes)
         self.truth_encoder = TruthEncoder(self.settings.frame_id)
 
     # ------------------------------------------------------------------------------------------ input
 
-    def push_input(self, stamp_ns: int, rate: float, now_ns: int = 0) -> bool:
+    def push_input(
+        self,
+        stamp_ns: int,
+        rate: float | tuple[float, ...],
+        now_ns: int = 0,
+        acceleration: tuple[float, float, float] | None = None,
+    ) -> bool:
         """Offer one subscribed input sample received at clock time ``now_ns``; False if dropped (counted).
 
+        ``rate``: the rate about the sensing axis (single-axis devices) or (x, y, z) (triads) [rad/s];
+        ``acceleration``: the wrapped Imu's linear acceleration (x, y, z) [m/s²], for the g-sensitivity.
         See :mod:`gyro_sim.rate_input` for the guards; ``now_ns`` = 0 skips the future-stamp check.
         """
         if self.input_buffer is None:
             return False
-        return self.input_buffer.push(stamp_ns, rate, now_ns)
+        return self.input_buffer.push(stamp_ns, rate, now_ns, acceleration)
+
+    def set_temperature(self, kelvin: float) -> bool:
+        """Take a temperature [K] from the temperature_in topic; False (and counted) if not finite and > 0."""
+        if not (math.isfinite(kelvin) and kelvin > 0.0):
+            self.dropped_temperatures += 1
+            return False
+        if self.settings.temperature_source == "topic":
+            self.temperature = float(kelvin)
+        return True
 
     def note_input_lost(self, count: int) -> None:
         """Count input messages the middleware reports lost before they reached the node."""
@@ -213,23 +250,41 @@ class GyroEmulator:
 
     def _simulate(self, plan: TickPlan) -> list[SampleMessages]:
         times = self.clock.step_times(plan, self.settings.decimation)
+        acceleration = None
         if self.input_buffer is not None:
             anchor = self.clock.anchor_ns or 0
             rate, rate_dot = self.input_buffer.sample(times, anchor)
+            middles = times.reshape(plan.samples, self.settings.decimation).mean(axis=1)
+            acceleration = self.input_buffer.acceleration(middles, anchor)
             self.input_buffer.discard_before(anchor + int(times[-1] * NANOSECONDS))
         else:
             rate, rate_dot = self.profile_source.sample(times)
-        output = self.simulator.advance(plan.samples, rate, rate_dot, outputs=_PUBLISHED)
-        assert output.raw_rate is not None and output.rate is not None
+            if self.axis_count == 3:
+                # A triad's built-in profile turns it about input_axis; the other components are 0.
+                axis = "xyz".index(self.settings.input_axis)
+                rate, rate_dot = (np.zeros((3, times.size)) for _ in range(2))
+                rate[axis], rate_dot[axis] = self.profile_source.sample(times)
+        part_output = self.part.advance(
+            plan.samples,
+            rate,
+            rate_dot,
+            acceleration=acceleration,
+            temperature=self.temperature,
+            outputs=_PUBLISHED,
+        )
+        assert part_output.raw_rate is not None and part_output.rate is not None
+        # Per resonator instance (devices × axes, device-major), as the simulator holds them.
+        raw_rate = part_output.raw_rate.reshape(self.count, plan.samples)
+        demodulated_rate = part_output.rate.reshape(self.count, plan.samples)
         last_slot = plan.first_slot + plan.samples - 1
-        finite = np.isfinite(output.raw_rate) & np.isfinite(output.rate)
+        finite = np.isfinite(raw_rate) & np.isfinite(demodulated_rate)
         broken = self.simulator.non_finite_instances() | ~finite.all(axis=1)
         if broken.any():
             self.simulator.reset_instances(broken)
             self.resets += broken
             self._invalid_through_slot[broken] = last_slot + self.settle_samples[broken]
-        self.non_finite_values += int(np.count_nonzero(~np.isfinite(output.raw_rate)))
-        self.non_finite_values += int(np.count_nonzero(~np.isfinite(output.rate)))
+        self.non_finite_values += int(np.count_nonzero(~np.isfinite(raw_rate)))
+        self.non_finite_values += int(np.count_nonzero(~np.isfinite(demodulated_rate)))
         shed = self.overloaded and self.settings.overload_policy == "shed_raw"
         stamps = self.clock.stamps_ns(plan)
         if shed:
@@ -242,15 +297,21 @@ class GyroEmulator:
             self.last_shed_ns = (first, stamps[-1])
         self._last_stamp = stamps[-1]
         messages = []
+        single = self.axis_count == 1
         for j, stamp in enumerate(stamps):
-            invalid = self._invalid_through_slot >= plan.first_slot + j
-            self.invalid_samples += int(np.count_nonzero(invalid | ~finite[:, j]))
+            # A device's sample is invalid if any of its axes is settling or not finite.
+            invalid = (self._invalid_through_slot >= plan.first_slot + j) | ~finite[:, j]
+            invalid_devices = invalid.reshape(self.devices, self.axis_count).any(axis=1)
+            self.invalid_samples += int(np.count_nonzero(invalid_devices))
+            raw = part_output.raw_rate[:, 0, j] if single else part_output.raw_rate[:, :, j]
+            demodulated = part_output.rate[:, 0, j] if single else part_output.rate[:, :, j]
+            truth = float(part_output.true_rate[2, j]) if single else part_output.true_rate[:, j]
             messages.append(
                 SampleMessages(
                     stamp_ns=stamp,
-                    raw=None if shed else self.raw_encoder.encode(stamp, output.raw_rate[:, j], invalid),
-                    demodulated=self.demodulated_encoder.encode(stamp, output.rate[:, j], invalid),
-                    truth=self.truth_encoder.encode(stamp, float(output.true_rate[j])),
+                    raw=None if shed else self.raw_encoder.encode(stamp, raw, invalid_devices),
+                    demodulated=self.demodulated_encoder.encode(stamp, demodulated, invalid_devices),
+                    truth=self.truth_encoder.encode(stamp, truth),
                 )
             )
         return messages
@@ -266,6 +327,10 @@ class GyroEmulator:
         self.settings = settings
         if (settings.profile_kind, settings.profile) != (old.profile_kind, old.profile):
             self.profile_source = ProfileRateSource(settings.profile, origin=self.clock.elapsed)
+        if settings.turn_on_seed != old.turn_on_seed:
+            self.part.power_on(settings.turn_on_seed)
+        if settings.temperature_source == "parameter":
+            self.temperature = settings.temperature
         drift_changed = settings.drift_noise != old.drift_noise
         if drift_changed:
             drawn = settings.draw_population()
@@ -275,13 +340,25 @@ class GyroEmulator:
             self._build_encoders()
         return drift_changed
 
-    def instance_parameters(self, index: int) -> dict[str, float]:
-        """True parameters of the instance at position ``index``: resonator, then drift/noise."""
+    def instance_parameters(self, index: int) -> dict[str, float | str]:
+        """True parameters of the device at position ``index``: ``axes``, resonator, then drift/noise.
+
+        A triad's values carry the axis as a suffix (``frequency_mismatch_x`` …), followed by its drawn
+        misalignment matrix (``misalignment_<row><column>``, rows sensor axes, columns input axes).
+        """
         p = self.population
-        return {
-            **{name: float(v[index]) for name, v in p.parameters.items()},
-            **{name: float(v[index]) for name, v in p.drift_noise.items()},
-        }
+        values: dict[str, float | str] = {"axes": self.settings.axes}
+        suffixes = ("",) if self.axis_count == 1 else ("_x", "_y", "_z")
+        for axis, suffix in enumerate(suffixes):
+            i = index * self.axis_count + axis
+            values.update({f"{name}{suffix}": float(v[i]) for name, v in p.parameters.items()})
+            values.update({f"{name}{suffix}": float(v[i]) for name, v in p.drift_noise.items()})
+        if self.axis_count == 3:
+            matrix = self.part.misalignment[index]
+            values.update(
+                {f"misalignment_{r}{c}": float(matrix[i, j]) for i, r in enumerate("xyz") for j, c in enumerate("xyz")}
+            )
+        return values
 
     # ------------------------------------------------------------------------------------------ health
 
@@ -298,7 +375,10 @@ class GyroEmulator:
         settling = int(np.count_nonzero(self._invalid_through_slot > clock.produced))
         values: dict[str, float | int | str] = {
             "model": self.settings.model,
-            "instances": self.count,
+            "instances": self.devices,
+            "axes": self.settings.axes,
+            "temperature": self.temperature,
+            "turn_on_seed": self.settings.turn_on_seed,
             "output_rate": self.settings.output_rate,
             "real_time_factor": simulated / window_clock if window_clock > 0 else "n/a",
             "compute_load": busy * self.settings.output_rate / samples if samples else 0.0,

@@ -15,6 +15,9 @@ Imu content (REP-145)
   squared: nothing is known about them beyond the range), so a fusion filter gives them no weight.
 - ``angular_velocity_covariance``: diag(Ω_max², Ω_max², var_z), var_z from the noise model.
 - ``orientation_covariance[0] = −1`` and ``linear_acceleration_covariance[0] = −1``: not provided.
+- Triads (``axes`` xyz): ``angular_velocity`` x, y, z are the device's three sensing axes and
+  ``angular_velocity_covariance`` is diag(var_x, var_y, var_z): the three resonators' noises are
+  independent, so the off-diagonal terms are 0.
 - An invalid sample (an instance that was reset and has not settled yet, :mod:`gyro_sim.emulator`) has
   ``angular_velocity_covariance[0] = −1`` too: REP-145's "no estimate of this quantity", which a fusion
   filter ignores. Its rate is the (finite) output of the settling instance, or 0.0 if that was not
@@ -45,6 +48,7 @@ __all__ = [
     "key_values",
     "parameters_of",
     "stamp_from_ns",
+    "triad_imu_message",
     "true_parameters_status",
 ]
 
@@ -53,6 +57,9 @@ _SECONDS_SENTINEL = 0x5A17C0DE
 _NANOSECONDS_SENTINEL = 987_654_321
 _RATE_SENTINEL = 1.234567890123e-300
 _VARIANCE_SENTINEL = 9.876543210987e-299
+# Triads: one sentinel per axis (x, y, z) for the rate and for its variance.
+_AXIS_RATE_SENTINELS = (1.111111111111e-300, 2.222222222222e-300, _RATE_SENTINEL)
+_AXIS_VARIANCE_SENTINELS = (7.777777777777e-299, 8.888888888888e-299, _VARIANCE_SENTINEL)
 _UNSENSED_SENTINEL = 8.765432109876e-298
 NOT_PROVIDED = -1.0  # REP-145: element 0 of a covariance set to -1 means "no estimate"
 
@@ -91,6 +98,21 @@ def imu_message(stamp_ns: int, frame_id: str, rate: float, rate_variance: float,
     return msg
 
 
+def triad_imu_message(stamp_ns: int, frame_id: str, rates: ArrayLike, rate_variances: ArrayLike) -> Imu:
+    """One REP-145 Imu sample of a triad: rates (x, y, z) [rad/s] and their variances [(rad/s)²] (diagonal)."""
+    rate = np.asarray(rates, dtype=np.float64).reshape(3)
+    variance = np.asarray(rate_variances, dtype=np.float64).reshape(3)
+    msg = Imu()
+    msg.header.stamp = stamp_from_ns(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.orientation_covariance[0] = -1.0
+    msg.linear_acceleration_covariance[0] = -1.0
+    msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = (float(v) for v in rate)
+    for axis in range(3):
+        msg.angular_velocity_covariance[4 * axis] = float(variance[axis])
+    return msg
+
+
 def _offset(data: bytes, pattern: bytes, what: str) -> int:
     first = data.find(pattern)
     if first < 0 or data.find(pattern, first + 1) >= 0:
@@ -99,9 +121,9 @@ def _offset(data: bytes, pattern: bytes, what: str) -> int:
 
 
 class _StampedBatch:
-    """Rows of serialized messages with the stamp and one float64 field rewritten per sample."""
+    """Rows of serialized messages with the stamp and one or three float64 fields rewritten per sample."""
 
-    def __init__(self, template: bytes, rows: int) -> None:
+    def __init__(self, template: bytes, rows: int, value_sentinels: tuple[float, ...] = (_RATE_SENTINEL,)) -> None:
         self.length = len(template)
         self.rows = rows
         self._buffer = np.tile(np.frombuffer(template, dtype=np.uint8), (rows, 1))
@@ -109,7 +131,10 @@ class _StampedBatch:
         self._nanoseconds = self._field(
             _offset(template, struct.pack("<I", _NANOSECONDS_SENTINEL), "stamp.nanosec"), "<u4"
         )
-        self._value = self._field(_offset(template, struct.pack("<d", _RATE_SENTINEL), "the rate"), "<f8")
+        self._values = [
+            self._field(_offset(template, struct.pack("<d", sentinel), "the rate"), "<f8")
+            for sentinel in value_sentinels
+        ]
 
     def _field(self, offset: int, dtype: str) -> NDArray:
         size = np.dtype(dtype).itemsize
@@ -119,71 +144,92 @@ class _StampedBatch:
         seconds, nanoseconds = _sec_nanosec(stamp_ns)
         self._seconds[:] = seconds
         self._nanoseconds[:] = nanoseconds
-        self._value[:] = values
+        columns = np.asarray(values, dtype=np.float64).reshape(self.rows, -1) if len(self._values) > 1 else None
+        for axis, field in enumerate(self._values):
+            field[:] = values if columns is None else columns[:, axis]
         data = self._buffer.tobytes()
         n = self.length
         return [data[i * n : (i + 1) * n] for i in range(self.rows)]
 
 
 class ImuBatchEncoder(_StampedBatch):
-    """Serialized Imu samples of N instances: one stamp, N rates, per-instance rate variance.
+    """Serialized Imu samples of N devices: one stamp, N rates (or N × 3 for triads), per-device variances.
 
     Parameters
     ----------
     frame_id : str
-        header.frame_id of every instance.
-    rate_variance : array, shape (N,)
-        Variance of each instance's rate [(rad/s)²].
+        header.frame_id of every device.
+    rate_variance : array, shape (N,) or, for triads, (N, 3)
+        Variance of each device's rate, per axis for triads [(rad/s)²].
     unsensed_variance : float
-        Variance of the unsensed x and y components [(rad/s)²].
+        Variance of the unsensed x and y components of a single-axis device [(rad/s)²].
+    axes : {"z", "xyz"}
+        Single-axis devices or triads.
     """
 
-    def __init__(self, frame_id: str, rate_variance: ArrayLike, unsensed_variance: float) -> None:
-        variance = np.atleast_1d(np.asarray(rate_variance, dtype=np.float64))
-        template = imu_message(
-            ns_from_stamp(_SECONDS_SENTINEL, _NANOSECONDS_SENTINEL),
-            frame_id,
-            _RATE_SENTINEL,
-            _VARIANCE_SENTINEL,
-            unsensed_variance,
-        )
-        template.angular_velocity_covariance[0] = _UNSENSED_SENTINEL
-        data = serialize_message(template)
-        super().__init__(data, variance.size)
-        self._variance = self._field(_offset(data, struct.pack("<d", _VARIANCE_SENTINEL), "the rate variance"), "<f8")
-        self._variance[:] = variance
-        self._first_covariance = self._field(
-            _offset(data, struct.pack("<d", _UNSENSED_SENTINEL), "angular_velocity_covariance[0]"), "<f8"
-        )
-        self._unsensed = float(unsensed_variance)
-        self._first_covariance[:] = self._unsensed
+    def __init__(self, frame_id: str, rate_variance: ArrayLike, unsensed_variance: float, axes: str = "z") -> None:
+        stamp = ns_from_stamp(_SECONDS_SENTINEL, _NANOSECONDS_SENTINEL)
+        if axes == "xyz":
+            variance = np.asarray(rate_variance, dtype=np.float64).reshape(-1, 3)
+            template = triad_imu_message(stamp, frame_id, _AXIS_RATE_SENTINELS, _AXIS_VARIANCE_SENTINELS)
+            data = serialize_message(template)
+            super().__init__(data, variance.shape[0], _AXIS_RATE_SENTINELS)
+            for axis, sentinel in enumerate(_AXIS_VARIANCE_SENTINELS):
+                field = self._field(_offset(data, struct.pack("<d", sentinel), "a rate variance"), "<f8")
+                field[:] = variance[:, axis]
+            self._first_covariance = self._field(
+                _offset(data, struct.pack("<d", _AXIS_VARIANCE_SENTINELS[0]), "angular_velocity_covariance[0]"), "<f8"
+            )
+            self._valid_first = variance[:, 0].copy()
+        elif axes == "z":
+            variance = np.atleast_1d(np.asarray(rate_variance, dtype=np.float64))
+            template = imu_message(stamp, frame_id, _RATE_SENTINEL, _VARIANCE_SENTINEL, unsensed_variance)
+            template.angular_velocity_covariance[0] = _UNSENSED_SENTINEL
+            data = serialize_message(template)
+            super().__init__(data, variance.size)
+            self._variance = self._field(
+                _offset(data, struct.pack("<d", _VARIANCE_SENTINEL), "the rate variance"), "<f8"
+            )
+            self._variance[:] = variance
+            self._first_covariance = self._field(
+                _offset(data, struct.pack("<d", _UNSENSED_SENTINEL), "angular_velocity_covariance[0]"), "<f8"
+            )
+            self._valid_first = np.full(variance.size, float(unsensed_variance))
+        else:
+            raise ValueError(f"axes={axes!r}; allowed: 'z', 'xyz'")
+        self.axes = axes
+        self._first_covariance[:] = self._valid_first
 
     def encode(self, stamp_ns: int, rates: ArrayLike, invalid: ArrayLike | None = None) -> list[bytes]:
-        """The serialized sample of each instance at ``stamp_ns`` [ns] with ``rates`` (N,) [rad/s].
+        """The serialized sample of each device at ``stamp_ns`` [ns] with ``rates`` (N,) or (N, 3) [rad/s].
 
-        Rows flagged in ``invalid`` (bool, shape (N,)) and rows whose rate is not finite are marked "no
+        Devices flagged in ``invalid`` (bool, shape (N,)) and devices with a non-finite rate are marked "no
         estimate" (``angular_velocity_covariance[0] = −1``); a non-finite rate is published as 0.0.
         """
         values = np.asarray(rates, dtype=np.float64)
         finite = np.isfinite(values)
-        bad = ~finite if invalid is None else (~finite | np.asarray(invalid, dtype=bool))
-        self._first_covariance[:] = np.where(bad, NOT_PROVIDED, self._unsensed)
+        device_finite = finite if values.ndim == 1 else finite.all(axis=1)
+        bad = ~device_finite if invalid is None else (~device_finite | np.asarray(invalid, dtype=bool))
+        self._first_covariance[:] = np.where(bad, NOT_PROVIDED, self._valid_first)
         return self._encode(stamp_ns, np.where(finite, values, 0.0))
 
 
 class TruthEncoder(_StampedBatch):
-    """Serialized geometry_msgs/Vector3Stamped truth samples: the true input rate about z."""
+    """Serialized geometry_msgs/Vector3Stamped truth samples: the true input angular velocity."""
 
     def __init__(self, frame_id: str) -> None:
         template = Vector3Stamped()
         template.header.stamp = Time(sec=_SECONDS_SENTINEL, nanosec=_NANOSECONDS_SENTINEL)
         template.header.frame_id = frame_id
-        template.vector.z = _RATE_SENTINEL
-        super().__init__(serialize_message(template), 1)
+        template.vector.x, template.vector.y, template.vector.z = _AXIS_RATE_SENTINELS
+        super().__init__(serialize_message(template), 1, _AXIS_RATE_SENTINELS)
 
-    def encode(self, stamp_ns: int, rate: float) -> bytes:
-        """The serialized truth sample at ``stamp_ns`` [ns]: rate [rad/s] about z, x = y = 0."""
-        return self._encode(stamp_ns, rate)[0]
+    def encode(self, stamp_ns: int, rate: float | ArrayLike) -> bytes:
+        """The serialized truth sample at ``stamp_ns`` [ns]: a rate about z (x = y = 0) or (x, y, z) [rad/s]."""
+        vector = np.asarray(rate, dtype=np.float64)
+        if vector.ndim == 0:
+            vector = np.array([0.0, 0.0, float(vector)])
+        return self._encode(stamp_ns, vector.reshape(1, 3))[0]
 
 
 def key_values(values: Mapping[str, float | int | str]) -> list[KeyValue]:
@@ -192,7 +238,7 @@ def key_values(values: Mapping[str, float | int | str]) -> list[KeyValue]:
 
 
 def true_parameters_status(
-    name: str, model: str, seed: int, instance: int, parameters: Mapping[str, float]
+    name: str, model: str, seed: int, instance: int, parameters: Mapping[str, float | int | str]
 ) -> DiagnosticStatus:
     """The true parameters of one instance as a diagnostic_msgs/DiagnosticStatus.
 

@@ -26,6 +26,7 @@ __all__ = [
     "INSTANCE_PREFIX",
     "NANOSECONDS",
     "RATE_INPUT",
+    "TEMPERATURE_INPUT",
     "TRUE_PARAMETERS",
     "TRUTH_RATE",
     "instance_index",
@@ -49,6 +50,7 @@ TRUTH_RATE: Final = "truth/angular_velocity"
 TRUE_PARAMETERS: Final = "true_parameters"
 """diagnostic_msgs/DiagnosticStatus: an instance's drawn parameters (transient local)."""
 RATE_INPUT: Final = "angular_velocity_in"
+TEMPERATURE_INPUT: Final = "temperature_in"  # sensor_msgs/Temperature, degrees Celsius (temperature_source topic)
 """geometry_msgs/Vector3Stamped: the emulator's external rate input."""
 
 INSTANCE_PREFIX: Final = "gyro_"

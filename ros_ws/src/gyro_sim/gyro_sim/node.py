@@ -52,13 +52,14 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
-from sensor_msgs.msg import Imu
+from sensor_msgs.msg import Imu, Temperature
 
 from gyro_sim.messages import key_values, true_parameters_status
 from gyro_sim.naming import (
     IMU_DATA,
     IMU_DATA_RAW,
     RATE_INPUT,
+    TEMPERATURE_INPUT,
     TRUE_PARAMETERS,
     TRUTH_RATE,
     instance_name,
@@ -73,6 +74,7 @@ if TYPE_CHECKING:
 __all__ = ["GyroSimNode", "main"]
 
 NODE_NAME = "gyro_sim"
+CELSIUS_ZERO = 273.15  # K: sensor_msgs/Temperature is in degrees Celsius
 
 
 def _python_value(value: Any) -> Any:
@@ -102,12 +104,24 @@ class GyroSimNode(Node):
         # installed its SIGINT/SIGTERM handlers before the second these imports take: a signal during
         # startup is then remembered and ends the process cleanly as soon as the node is built.
         from gyro_sim.emulator import GyroEmulator
-        from gyro_sim.node_parameters import NODE_PARAMETERS, EmulatorSettings, unknown_parameters_message
+        from gyro_sim.node_parameters import (
+            NODE_PARAMETERS,
+            EmulatorSettings,
+            device_defaults,
+            unknown_parameters_message,
+        )
 
         self._parameter_names = tuple(NODE_PARAMETERS)
+        # The device goes first: its values are the defaults of the parameters declared after it, so an
+        # explicit -p still overrides any of them.
+        device_parameter = NODE_PARAMETERS["device"]
+        device = self.declare_parameter("device", device_parameter.default, device_parameter.descriptor()).value
+        defaults = device_defaults(NODE_PARAMETERS["device"].validate(device)) if device else {}  # type: ignore[arg-type]
         for p in NODE_PARAMETERS.values():
-            default = list(p.default) if isinstance(p.default, tuple) else p.default
-            self.declare_parameter(p.name, default, p.descriptor())
+            if p.name == "device":
+                continue
+            value = defaults.get(p.name, p.default)
+            self.declare_parameter(p.name, list(value) if isinstance(value, tuple) else value, p.descriptor())
         refusal = unknown_parameters_message(self._parameter_overrides, self._parameters)
         if refusal:
             raise ValueError(refusal)
@@ -159,6 +173,9 @@ class GyroSimNode(Node):
             )
         elif settings.input_source == "imu":
             self.create_subscription(Imu, RATE_INPUT, self._on_imu, input_qos, event_callbacks=lost)
+        if settings.temperature_source == "topic":
+            self.create_subscription(Temperature, TEMPERATURE_INPUT, self._on_temperature, input_qos)
+        self._triad = settings.axes == "xyz"
         self._own_topic = self._demodulated_topic
         self._reported_publishers = 1
 
@@ -171,7 +188,8 @@ class GyroSimNode(Node):
         self.add_post_set_parameters_callback(self._apply_parameters)
         self._publish_true_parameters()
         self.get_logger().info(
-            f"emulating {self._emulator.count} {settings.model} gyroscope(s) at {settings.output_rate:g} Hz, "
+            f"emulating {self._emulator.devices} {settings.model} gyroscope(s) ({settings.axes}"
+            f"{', device ' + settings.device if settings.device else ''}) at {settings.output_rate:g} Hz, "
             f"input: {settings.input_source}"
         )
 
@@ -201,19 +219,28 @@ class GyroSimNode(Node):
 
     def _on_vector3_stamped(self, msg: Vector3Stamped) -> None:
         stamp = msg.header.stamp
+        v = msg.vector
         self._emulator.push_input(
             ns_from_stamp(stamp.sec, stamp.nanosec),
-            getattr(msg.vector, self._axis),
+            (v.x, v.y, v.z) if self._triad else getattr(v, self._axis),
             self.get_clock().now().nanoseconds,
         )
 
     def _on_imu(self, msg: Imu) -> None:
         stamp = msg.header.stamp
+        w = msg.angular_velocity
+        a = msg.linear_acceleration
+        # REP-145: linear_acceleration_covariance[0] = -1 means the message carries no acceleration.
+        acceleration = None if msg.linear_acceleration_covariance[0] == -1.0 else (a.x, a.y, a.z)
         self._emulator.push_input(
             ns_from_stamp(stamp.sec, stamp.nanosec),
-            getattr(msg.angular_velocity, self._axis),
+            (w.x, w.y, w.z) if self._triad else getattr(w, self._axis),
             self.get_clock().now().nanoseconds,
+            acceleration,
         )
+
+    def _on_temperature(self, msg: Temperature) -> None:
+        self._emulator.set_temperature(msg.temperature + CELSIUS_ZERO)
 
     def _on_input_lost(self, info: QoSMessageLostInfo) -> None:
         self._emulator.note_input_lost(info.total_count_change)

@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
+from gyro_sim.core.errors import ERROR_MODEL_SPECS, REFERENCE_TEMPERATURE, ResonatorThermalModel
 from gyro_sim.core.parameters import (
     DRIFT_NOISE_SPECS,
     MASS_SPRING_SPECS,
@@ -48,17 +49,22 @@ from gyro_sim.core.parameters import (
     RingParameters,
     check_range,
 )
+from gyro_sim.core.part import AXES as PART_AXES
+from gyro_sim.core.part import MAX_MISALIGNMENT, draw_part_population
 from gyro_sim.core.population import Population, Uncertainty
 from gyro_sim.core.rate_profiles import PROFILE_TYPES, RateProfile, profile_from_mapping
 from gyro_sim.core.simulator import DEFAULT_RATE_RANGE
+from gyro_sim.device import load_device, preset_names
 
 __all__ = [
+    "ERROR_PARAMETER_NAMES",
     "INPUT_SOURCES",
     "MODELS",
     "NODE_PARAMETERS",
     "OVERLOAD_POLICIES",
     "EmulatorSettings",
     "NodeParameter",
+    "device_defaults",
     "markdown_table",
     "parameter_values",
     "params_file_error",
@@ -73,7 +79,22 @@ MODEL_PARAMETER_CLASSES = {"mass_spring": MassSpringParameters, "ring": RingPara
 INPUT_SOURCES = ("profile", "vector3_stamped", "imu")
 OVERLOAD_POLICIES = ("shed_raw", "keep_all")
 AXES = ("x", "y", "z")
+TEMPERATURE_SOURCES = ("parameter", "topic")
 INT32_MAX = 2**31 - 1
+# The IEEE 952 terms (the white noise N is rate_noise_density of the drift/noise parameters).
+ERROR_PARAMETER_NAMES = tuple(name for name in ERROR_MODEL_SPECS if name != "rate_noise_density")
+THERMAL_NAMES = (
+    "frequency_coefficient",
+    "quality_factor_coefficient",
+    "differential_frequency_coefficient",
+    "differential_frequency_coefficient_spread",
+)
+_THERMAL_TEXT = {
+    "frequency_coefficient": "α_f: relative change of the modes' natural frequency per kelvin (silicon ≈ -30e-6)",
+    "quality_factor_coefficient": "α_Q: relative change of the quality factors per kelvin",
+    "differential_frequency_coefficient": "mean of d_i: change of the sense/drive frequency split per kelvin",
+    "differential_frequency_coefficient_spread": "standard deviation of d_i over instances (drawn per device)",
+}
 
 # The thesis' σ1 = 0.0245 rad/s with a_d = 1 1/s describes a 0.5 s simulation: σ1·(exp(a_d·t) − 1) is
 # 540 rad/s after 10 s. A node runs for hours, so its default is no drift; the parameter stays settable.
@@ -116,6 +137,8 @@ class NodeParameter:
         Allowed numeric range, with ``min_inclusive``/``max_inclusive`` for open bounds.
     choices : tuple of str
         Allowed values of a string parameter (empty: any non-empty string).
+    allow_empty : bool
+        A string parameter without choices may be "" (meaning "not set").
     """
 
     name: str
@@ -128,6 +151,7 @@ class NodeParameter:
     min_inclusive: bool = True
     max_inclusive: bool = True
     choices: tuple[str, ...] = ()
+    allow_empty: bool = False
 
     @property
     def range_text(self) -> str:
@@ -197,6 +221,8 @@ class NodeParameter:
                 raise ValueError(f"{self.name}={value!r} must be a string")
             if self.choices and value not in self.choices:
                 raise ValueError(f"{self.name}={value!r} is not allowed; {self.range_text}")
+            if not self.choices and self.allow_empty and value == "":
+                return value
             if not self.choices and (not value or value != value.strip()):
                 raise ValueError(f"{self.name}={value!r} must be a non-empty string without surrounding spaces")
             return value
@@ -276,6 +302,22 @@ def _profile_parameters() -> list[NodeParameter]:
 def _build_table() -> tuple[NodeParameter, ...]:
     table: list[NodeParameter] = [
         NodeParameter(
+            "device",
+            "",
+            "a part to emulate: a preset (" + ", ".join(preset_names()) + ") or a datasheet/Kalibr YAML file. Its "
+            "values become the defaults of model, the model's design, the noise and error terms, output_rate, "
+            "demodulator_bandwidth, rate_range, thermal.*, misalignment*; explicit -p values still win. The "
+            "thesis' unbounded drift_coefficient is not taken from a file. Empty: the parameters alone",
+            allow_empty=True,
+        ),
+        NodeParameter(
+            "axes",
+            "z",
+            "z: single-axis devices (today's), sensing the z axis of frame_id; xyz: triads, three resonators per "
+            "device sensing x, y and z, one Imu per device with all three components",
+            choices=PART_AXES,
+        ),
+        NodeParameter(
             "model", "mass_spring", "resonator model: Davis mass-spring (thesis) or n=2 ring", choices=tuple(MODELS)
         ),
     ]
@@ -284,6 +326,63 @@ def _build_table() -> tuple[NodeParameter, ...]:
     for name, spec in DRIFT_NOISE_SPECS.items():
         default = NODE_DRIFT_COEFFICIENT_DEFAULT if name == "drift_coefficient" else None
         table.append(_from_spec(name, spec, read_only=False, default=default))
+    table.extend(_from_spec(name, ERROR_MODEL_SPECS[name], read_only=True) for name in ERROR_PARAMETER_NAMES)
+    table += [
+        NodeParameter(
+            "turn_on_seed",
+            0,
+            "the power-on: a new value is a new turn-on bias and new realisations of the error processes of "
+            "the same devices (turn-on repeatability)",
+            "",
+            False,
+            0,
+            INT32_MAX,
+        ),
+        NodeParameter(
+            "temperature",
+            REFERENCE_TEMPERATURE,
+            "the devices' temperature when temperature_source is parameter: drives the bias and scale-factor "
+            "temperature coefficients and the resonator's thermal physics (thermal.*)",
+            "K",
+            False,
+            0.0,
+            None,
+            False,
+        ),
+        NodeParameter(
+            "temperature_source",
+            "parameter",
+            "parameter: the temperature parameter; topic: the last sensor_msgs/Temperature on temperature_in "
+            "(degrees Celsius, as the message defines; the parameter's value until the first arrives)",
+            choices=TEMPERATURE_SOURCES,
+        ),
+        *(
+            NodeParameter(
+                f"thermal.{name}",
+                0.0,
+                _THERMAL_TEXT[name],
+                "1/K",
+                True,
+                0.0 if name.endswith("spread") else None,
+            )
+            for name in THERMAL_NAMES
+        ),
+        NodeParameter(
+            "misalignment_stddev",
+            0.0,
+            "triads: standard deviation of each off-diagonal element of a device's cross-axis matrix, drawn per device",
+            "rad",
+            True,
+            0.0,
+            MAX_MISALIGNMENT,
+        ),
+        NodeParameter(
+            "misalignment",
+            (0.0,) * 9,
+            "triads: the part's systematic cross-axis matrix E, row-major (rows: sensor axes x, y, z; "
+            "columns: input axes); a device senses (I + E + its draw)·ω",
+        ),
+    ]
     table.extend(_spread_parameter(name) for name in _uncertain_names())
     table += [
         NodeParameter(
@@ -474,12 +573,45 @@ NODE_PARAMETERS: Mapping[str, NodeParameter] = {p.name: p for p in _build_table(
 UNCERTAIN_NAMES: tuple[str, ...] = tuple(_uncertain_names())
 
 
+def device_defaults(device: str) -> dict[str, ParameterValue]:
+    """The node parameter values a device file sets (``device`` a preset name or a YAML path).
+
+    Raises
+    ------
+    ValueError
+        For an unknown preset or a bad file (:func:`gyro_sim.device.load_device`), naming what is wrong.
+    """
+    part = load_device(device)
+    values: dict[str, ParameterValue] = {"model": part.model}
+    values.update({f"{part.model}.{name}": float(value) for name, value in part.resonator.items()})
+    # The thesis' drift grows without bound (540 rad/s after 10 s): a running node never takes it from a file.
+    values.update({name: float(v) for name, v in part.drift_noise.items() if name != "drift_coefficient"})
+    values.update({name: float(part.error_parameters[name]) for name in ERROR_PARAMETER_NAMES})
+    values.update(
+        output_rate=float(part.output_rate),
+        demodulator_bandwidth=float(part.demodulator_bandwidth),
+        rate_range=float(part.rate_range),
+        temperature=float(part.error_parameters["reference_temperature"]),
+        misalignment_stddev=float(part.misalignment_stddev),
+        misalignment=tuple(float(v) for row in (part.misalignment or ((0.0,) * 3,) * 3) for v in row),
+    )
+    values.update({f"thermal.{name}": float(getattr(part.thermal, name)) for name in THERMAL_NAMES})
+    return values
+
+
 def parameter_values(overrides: Mapping[str, Any] | None = None) -> dict[str, ParameterValue]:
-    """All parameter defaults, updated with ``overrides`` (unknown names are an error)."""
+    """All parameter defaults, updated with ``overrides`` (unknown names are an error).
+
+    A ``device`` among the overrides first replaces the defaults with the device's values
+    (:func:`device_defaults`), as the node does at start-up; the other overrides win over both.
+    """
     values: dict[str, ParameterValue] = {name: p.default for name, p in NODE_PARAMETERS.items()}
     unknown = sorted(set(overrides or {}) - set(values))
     if unknown:
         raise ValueError(f"unknown parameter(s) {unknown}")
+    device = (overrides or {}).get("device")
+    if device:
+        values.update(device_defaults(str(device)))
     values.update(overrides or {})
     return values
 
@@ -582,6 +714,15 @@ class EmulatorSettings:
     settle_time_constants: float
     overload_policy: str
     overload_after: float
+    device: str
+    axes: str
+    error_parameters: dict[str, float]
+    turn_on_seed: int
+    temperature: float
+    temperature_source: str
+    thermal: ResonatorThermalModel
+    misalignment_stddev: float
+    misalignment: tuple[tuple[float, ...], ...] | None
     values: dict[str, ParameterValue] = field(repr=False)
 
     @classmethod
@@ -621,6 +762,36 @@ class EmulatorSettings:
             raise ValueError(
                 f"demodulator_bandwidth={bandwidth!r} Hz must be below half the output_rate ({0.5 * output_rate:g} Hz)"
             )
+        axes = str(checked["axes"])
+        flat = checked["misalignment"]
+        assert isinstance(flat, tuple)  # validate() keeps a double array a tuple
+        if len(flat) != 9:
+            raise ValueError(f"misalignment has {len(flat)} values; allowed: 9 (a 3 x 3 matrix, row-major)")
+        if max(abs(v) for v in flat) > MAX_MISALIGNMENT:
+            raise ValueError(
+                f"misalignment={list(flat)} is not a small rotation; allowed: every element within ±{MAX_MISALIGNMENT}"
+            )
+        stddev = float(_number(checked, "misalignment_stddev"))
+        if axes == "z" and (stddev != 0.0 or any(flat)):
+            raise ValueError(
+                f"misalignment_stddev={stddev!r} / misalignment={list(flat)} apply to triads only; set axes to "
+                "xyz or leave them 0"
+            )
+        errors = {name: float(_number(checked, name)) for name in ERROR_PARAMETER_NAMES}
+        if errors["flicker_band_high"] <= errors["flicker_band_low"]:
+            raise ValueError(
+                f"flicker_band_high={errors['flicker_band_high']!r} s must exceed flicker_band_low="
+                f"{errors['flicker_band_low']!r} s"
+            )
+        if errors["quantization_step"] > float(_number(checked, "rate_range")):
+            raise ValueError(
+                f"quantization_step={errors['quantization_step']!r} rad/s exceeds rate_range; allowed: up to "
+                "the full-scale range"
+            )
+        thermal = ResonatorThermalModel(
+            **{name: float(_number(checked, f"thermal.{name}")) for name in THERMAL_NAMES},
+            reference_temperature=errors["reference_temperature"],
+        )
         return cls(
             model=model,
             design=design,
@@ -649,6 +820,15 @@ class EmulatorSettings:
             settle_time_constants=float(_number(checked, "settle_time_constants")),
             overload_policy=str(checked["overload_policy"]),
             overload_after=float(_number(checked, "overload_after")),
+            device=str(checked["device"]),
+            axes=axes,
+            error_parameters=errors,
+            turn_on_seed=int(_number(checked, "turn_on_seed")),
+            temperature=float(_number(checked, "temperature")),
+            temperature_source=str(checked["temperature_source"]),
+            thermal=thermal,
+            misalignment_stddev=stddev,
+            misalignment=None if not any(flat) else tuple(tuple(flat[3 * r : 3 * r + 3]) for r in range(3)),
             values=checked,
         )
 
@@ -672,9 +852,18 @@ class EmulatorSettings:
         ]
 
     def draw_population(self) -> Population:
-        """The instances' true parameters: seeded, reproducible, independent of the batch size."""
-        return Population.draw(
-            self.model, self.instances, self.seed, self.uncertainties(), first_instance=self.first_instance
+        """The resonator instances' true parameters: seeded, reproducible, independent of the batch size.
+
+        ``instances`` counts devices; a triad device d is resonator instances 3d, 3d + 1, 3d + 2
+        (:func:`gyro_sim.core.part.part_instances`).
+        """
+        return draw_part_population(
+            self.model,
+            self.instances,
+            self.seed,
+            axes=self.axes,
+            first_device=self.first_instance,
+            uncertainties=self.uncertainties(),
         )
 
 

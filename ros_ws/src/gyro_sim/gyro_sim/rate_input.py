@@ -6,7 +6,10 @@ simulator then holds each value over its step.
 
 A subscribed source (:class:`TimestampedRateBuffer`) keeps the accepted samples in stamp order and
 interpolates them linearly; before the first and after the last sample the rate is held (Ω' = 0), and
-with no sample yet the gyroscope is at rest (Ω = 0).
+with no sample yet the gyroscope is at rest (Ω = 0). A sample is one rate (a single-axis device) or the
+three components of the angular velocity (a triad, ``width`` 3), optionally with the linear acceleration
+(x, y, z) [m/s²] of a wrapped Imu, which drives the g-sensitivity; the guards below apply to every
+component (a sample is dropped if any component fails).
 
 Input guards (:class:`InputGuards`; every sample offered is either accepted or dropped and counted by
 reason in :class:`InputDrops`, so ``received = accepted + rejected``):
@@ -126,13 +129,17 @@ class TimestampedRateBuffer:
         Bounds on rate, angular acceleration and stamps (default: only NaN/inf and order are checked).
     """
 
-    def __init__(self, capacity: int = 100_000, guards: InputGuards | None = None) -> None:
+    def __init__(self, capacity: int = 100_000, guards: InputGuards | None = None, width: int = 1) -> None:
         if capacity < 2:
             raise ValueError(f"capacity={capacity!r} must be at least 2")
+        if width not in (1, 3):
+            raise ValueError(f"width={width!r}; allowed: 1 (one rate) or 3 (x, y, z)")
         self.capacity = int(capacity)
+        self.width = int(width)
         self.guards = guards or InputGuards()
         self._stamps: deque[int] = deque()
-        self._rates: deque[float] = deque()
+        self._rates: deque[tuple[float, ...]] = deque()
+        self._accelerations: deque[tuple[float, float, float] | None] = deque()
         self.drops = InputDrops()
         self.received = 0
         self.accepted = 0
@@ -147,24 +154,38 @@ class TimestampedRateBuffer:
         """Stamp [ns] of the newest accepted sample, or None."""
         return self._stamps[-1] if self._stamps else None
 
-    def push(self, stamp_ns: int, rate: float, now_ns: int = 0) -> bool:
+    def push(
+        self,
+        stamp_ns: int,
+        rate: float | tuple[float, ...],
+        now_ns: int = 0,
+        acceleration: tuple[float, float, float] | None = None,
+    ) -> bool:
         """Offer one sample; return True if accepted, False if dropped (and counted).
 
         Parameters
         ----------
         stamp_ns : int
             header.stamp in nanoseconds.
-        rate : float
-            Angular rate about the sensing axis [rad/s].
+        rate : float or tuple of three floats
+            Angular rate about the sensing axis, or (x, y, z) for a buffer of width 3 [rad/s].
         now_ns : int
             The node's clock [ns] when the sample arrived; 0 (clock not started) skips the future check.
+        acceleration : tuple of three floats, optional
+            Linear acceleration (x, y, z) [m/s²] at the stamp.
         """
         self.received += 1
         guards = self.guards
-        if not math.isfinite(rate):
+        values = (float(rate),) if isinstance(rate, int | float) else tuple(float(v) for v in rate)
+        if len(values) != self.width:
+            raise ValueError(f"rate has {len(values)} components; this buffer takes {self.width}")
+        finite = all(math.isfinite(v) for v in values)
+        if acceleration is not None:
+            finite = finite and all(math.isfinite(a) for a in acceleration)
+        if not finite:
             self.drops.non_finite += 1
             return False
-        if abs(rate) > guards.rate_limit:
+        if max(abs(v) for v in values) > guards.rate_limit:
             self.drops.beyond_rate_limit += 1
             return False
         if now_ns > 0 and stamp_ns - now_ns > guards.future_tolerance * NANOSECONDS:
@@ -174,15 +195,19 @@ class TimestampedRateBuffer:
             self.drops.stamp_not_increasing += 1
             return False
         if self._stamps:
-            slope = (rate - self._rates[-1]) * NANOSECONDS / (stamp_ns - self._stamps[-1])
-            if abs(slope) > guards.angular_acceleration_limit:
+            change = max(abs(v - w) for v, w in zip(values, self._rates[-1], strict=True))
+            if change * NANOSECONDS / (stamp_ns - self._stamps[-1]) > guards.angular_acceleration_limit:
                 self.clipped_angular_acceleration += 1
         if len(self._stamps) >= self.capacity:
             self._stamps.popleft()
             self._rates.popleft()
+            self._accelerations.popleft()
             self.drops.queue_overflow += 1
         self._stamps.append(int(stamp_ns))
-        self._rates.append(float(rate))
+        self._rates.append(values)
+        self._accelerations.append(
+            None if acceleration is None else (float(acceleration[0]), float(acceleration[1]), float(acceleration[2]))
+        )
         self.accepted += 1
         return True
 
@@ -196,6 +221,7 @@ class TimestampedRateBuffer:
         self._reached_ns = None
         self._stamps.clear()
         self._rates.clear()
+        self._accelerations.clear()
 
     def discard_before(self, stamp_ns: int) -> None:
         """Drop samples older than ``stamp_ns`` except the newest of them (still needed to interpolate)."""
@@ -203,19 +229,43 @@ class TimestampedRateBuffer:
         while len(self._stamps) >= 2 and self._stamps[1] <= stamp_ns:
             self._stamps.popleft()
             self._rates.popleft()
+            self._accelerations.popleft()
+
+    def _seconds(self, origin_ns: int) -> NDArray[np.float64]:
+        offsets = np.fromiter(self._stamps, np.int64, len(self._stamps)) - np.int64(origin_ns)
+        return offsets.astype(np.float64) * 1e-9
 
     def sample(self, times: NDArray[np.float64], origin_ns: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Ω and Ω' at ``times`` [s after ``origin_ns``], interpolated linearly and held at the ends."""
+        """Ω and Ω' at ``times`` [s after ``origin_ns``], interpolated linearly and held at the ends.
+
+        Shapes (K,) for a buffer of width 1, (3, K) for width 3.
+        """
         t = np.asarray(times, dtype=np.float64)
         if not self._stamps:
-            return np.zeros_like(t), np.zeros_like(t)
-        stamps = (np.fromiter(self._stamps, np.int64, len(self._stamps)) - np.int64(origin_ns)) * 1e-9
-        rates = np.fromiter(self._rates, np.float64, len(self._rates))
-        rate = np.interp(t, stamps, rates)
+            shape = t.shape if self.width == 1 else (3, *t.shape)
+            return np.zeros(shape), np.zeros(shape)
+        stamps = self._seconds(origin_ns)
+        table = np.array(self._rates, dtype=np.float64).reshape(len(self._rates), self.width)
+        rate = np.stack([np.interp(t, stamps, table[:, c]) for c in range(self.width)])
         if stamps.size == 1:
-            return rate, np.zeros_like(t)
-        limit = self.guards.angular_acceleration_limit
-        slopes = np.clip(np.diff(rates) / np.diff(stamps), -limit, limit)
-        index = np.clip(np.searchsorted(stamps, t, side="right") - 1, 0, slopes.size - 1)
-        inside = (t >= stamps[0]) & (t < stamps[-1])
-        return rate, np.where(inside, slopes[index], 0.0)
+            dot = np.zeros_like(rate)
+        else:
+            limit = self.guards.angular_acceleration_limit
+            slopes = np.clip(np.diff(table, axis=0) / np.diff(stamps)[:, None], -limit, limit)
+            index = np.clip(np.searchsorted(stamps, t, side="right") - 1, 0, slopes.shape[0] - 1)
+            inside = (t >= stamps[0]) & (t < stamps[-1])
+            dot = np.where(inside[None, :], slopes[index].T, 0.0)
+        return (rate[0], dot[0]) if self.width == 1 else (rate, dot)
+
+    def acceleration(self, times: NDArray[np.float64], origin_ns: int) -> NDArray[np.float64] | None:
+        """Linear acceleration (len(times), 3) [m/s²] interpolated at ``times``, or None if no sample carried one.
+
+        Samples without an acceleration are left out of the interpolation.
+        """
+        known = [i for i, a in enumerate(self._accelerations) if a is not None]
+        if not known:
+            return None
+        stamps = self._seconds(origin_ns)[known]
+        table = np.array([self._accelerations[i] for i in known], dtype=np.float64)
+        t = np.asarray(times, dtype=np.float64)
+        return np.asarray(np.stack([np.interp(t, stamps, table[:, c]) for c in range(3)], axis=1), dtype=np.float64)
