@@ -213,15 +213,16 @@ def run_allan(
             for i in range(0, record.rate.shape[0], 16)
         ]
     )
-    coefficients, readings = [], []
+    dense = np.geomspace(taus[fit][0], taus[-1], 400)
+    coefficients, readings, floors = [], [], []
     for device in range(adev.shape[0]):
         c, r = fit_noise_terms(taus[fit], adev[device, fit] ** 2, n, record.sample_rate)
         coefficients.append(c)
         readings.append(r)
+        # One device at a time: a product over the device axis would round with the devices beside it.
+        floors.append(dense[np.argmin(np.sqrt(np.maximum(_basis(dense) @ c, 0.0)))])
     coefficients_array = np.array(coefficients)
-    dense = np.geomspace(taus[fit][0], taus[-1], 400)
-    fitted = np.sqrt(np.maximum(_basis(dense) @ coefficients_array.T, 0.0)).T
-    floor_tau = dense[np.argmin(fitted, axis=1)]
+    floor_tau = np.array(floors)
 
     def term(j: int) -> NoiseTerm:
         rows = np.array([r[j] for r in readings])

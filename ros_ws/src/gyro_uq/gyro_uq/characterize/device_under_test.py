@@ -71,7 +71,7 @@ class BenchRecord:
 
 
 class DeviceUnderTest:
-    """N devices (instances 0..N−1 of ``seed``) of one part, powered on with ``turn_on_seed``.
+    """N devices of one part (instances first_instance … + N − 1 of ``seed``), powered on with ``turn_on_seed``.
 
     Parameters
     ----------
@@ -87,20 +87,37 @@ class DeviceUnderTest:
         In block-mean records (:meth:`run` with ``block`` > 1) advance the error model once per block
         where the output stage is linear (see :func:`_output_stage_is_linear`); False advances it per
         output sample always (the same law, another realisation; kept for the benchmark and the test).
+    first_instance : int
+        Index of the first device in the seed's population, >= 0 (a range of a population run in pieces).
     """
 
     def __init__(
-        self, device: Device, devices: int = 1, seed: int = 0, turn_on_seed: int = 0, *, block_errors: bool = True
+        self,
+        device: Device,
+        devices: int = 1,
+        seed: int = 0,
+        turn_on_seed: int = 0,
+        *,
+        block_errors: bool = True,
+        first_instance: int = 0,
     ) -> None:
         if int(devices) != devices or devices < 1:
             raise CharacterizationError(f"devices={devices!r}; allowed: a whole number >= 1")
         if int(seed) != seed or seed < 0:
             raise CharacterizationError(f"seed={seed!r}; allowed: a whole number >= 0")
+        if int(first_instance) != first_instance or first_instance < 0:
+            raise CharacterizationError(f"first_instance={first_instance!r}; allowed: a whole number >= 0")
         self.device = device
         self.devices = int(devices)
         self.seed = int(seed)
         drift = dict(device.drift_noise, drift_coefficient=0.0)
-        self.population = Population.draw(device.model, self.devices, self.seed, fixed={**device.resonator, **drift})
+        self.population = Population.draw(
+            device.model,
+            self.devices,
+            self.seed,
+            fixed={**device.resonator, **drift},
+            first_instance=int(first_instance),
+        )
         self.simulator = GyroSimulator(
             self.population,
             output_rate=device.output_rate,

@@ -10,7 +10,9 @@ rate the devices settle (:attr:`DeviceUnderTest.settling_time`) and the output i
   S·Ω_max;
 - asymmetry: (S₊ − S₋)/S in ppm, S₊ and S₋ the lines through the points Ω >= 0 and Ω <= 0.
 
-The 95 % half-width of S is 1.96 standard errors of the least-squares slope.
+The 95 % half-width of S is 1.96 standard errors of the least-squares slope. Every fit is per device
+(:func:`~gyro_uq.characterize.row_fits.least_squares_rows`), so a device's figures do not depend on the
+devices measured beside it.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from gyro_sim.core.rate_profiles import ConstantRate
 from gyro_uq.characterize._plotting import pyplot
 from gyro_uq.characterize.device_under_test import DeviceUnderTest
 from gyro_uq.characterize.errors import CharacterizationError
+from gyro_uq.characterize.row_fits import least_squares_rows
 
 __all__ = [
     "ChannelLinearity",
@@ -93,8 +96,7 @@ def rate_table(full_scale: float, points: int, fraction: float = 0.95) -> NDArra
 def fit_linearity(rates: NDArray[np.float64], outputs: NDArray[np.float64]) -> ChannelLinearity:
     """Best-fit straight line, nonlinearity and asymmetry of outputs (D, M) against rates (M,)."""
     design = np.column_stack([rates, np.ones_like(rates)])
-    coefficients, *_ = np.linalg.lstsq(design, outputs.T, rcond=None)
-    slope, bias = coefficients
+    slope, bias = least_squares_rows(design, outputs).T
     residual = outputs - (slope[:, None] * rates[None, :] + bias[:, None])
     dof = max(rates.size - 2, 1)
     sigma2 = np.sum(residual**2, axis=1) / dof
@@ -104,7 +106,7 @@ def fit_linearity(rates: NDArray[np.float64], outputs: NDArray[np.float64]) -> C
 
     def side_slope(mask: NDArray[np.bool_]) -> NDArray[np.float64]:
         d = np.column_stack([rates[mask], np.ones(np.count_nonzero(mask))])
-        return np.linalg.lstsq(d, outputs[:, mask].T, rcond=None)[0][0]
+        return least_squares_rows(d, outputs[:, mask])[:, 0]
 
     asymmetry = (side_slope(rates >= 0) - side_slope(rates <= 0)) / slope * 1e6
     return ChannelLinearity(slope, _Z95 * slope_se, bias, nonlinearity, asymmetry)

@@ -21,6 +21,7 @@ from gyro_sim.core.rate_profiles import ConstantRate
 from gyro_uq.characterize._plotting import pyplot
 from gyro_uq.characterize.device_under_test import DeviceUnderTest
 from gyro_uq.characterize.errors import CharacterizationError
+from gyro_uq.characterize.row_fits import least_squares_rows
 
 __all__ = ["TemperatureResult", "plot_temperature", "run_temperature"]
 
@@ -50,10 +51,10 @@ class TemperatureResult:
 
 def _slope(x: NDArray[np.float64], y: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     design = np.column_stack([x - x.mean(), np.ones_like(x)])
-    coefficients, *_ = np.linalg.lstsq(design, y.T, rcond=None)
-    residual = y - (coefficients[0][:, None] * (x - x.mean()) + coefficients[1][:, None])
+    slope, intercept = least_squares_rows(design, y).T  # per device: independent of the devices beside it
+    residual = y - (slope[:, None] * (x - x.mean()) + intercept[:, None])
     sigma2 = np.sum(residual**2, axis=1) / max(x.size - 2, 1)
-    return coefficients[0], _Z95 * np.sqrt(sigma2 / np.sum((x - x.mean()) ** 2))
+    return slope, _Z95 * np.sqrt(sigma2 / np.sum((x - x.mean()) ** 2))
 
 
 def run_temperature(
