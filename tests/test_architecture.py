@@ -46,7 +46,9 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "gyro_uq.bag": ("gyro_sim.naming", "gyro_sim.shutdown", "=gyro_uq"),
     "gyro_uq.online": ("gyro_sim.naming", "gyro_sim.shutdown", "gyro_uq.stats", "gyro_uq.bag", "=gyro_uq"),
     "gyro_uq.analysis": ("gyro_sim", "gyro_uq.stats", "gyro_uq.bag"),
-    "gyro_uq.characterize": ("gyro_sim", "gyro_uq.stats", "gyro_uq.bag", "gyro_uq.parallel"),
+    "gyro_uq.characterize": ("gyro_sim", "gyro_uq.stats", "gyro_uq.bag", "gyro_uq.parallel"),  # ranges: on Dask
+    "gyro_uq.characterize.settings": (),  # plain record lengths: imports nothing of ours
+    "gyro_uq.characterize.row_fits": (),  # per-device least squares: numpy only
     "gyro_uq.study": ("gyro_sim.core", "gyro_sim.naming", "gyro_uq.stats", "gyro_uq.parallel"),
     "gyro_uq.merge_checks": ("gyro_uq.stats",),
     "gyro_uq.merge": ("gyro_uq.stats", "gyro_uq.merge_checks"),

@@ -11,6 +11,7 @@ from pathlib import Path
 from gyro_uq.characterize.device_under_test import load_bench_device
 from gyro_uq.characterize.errors import CharacterizationError
 from gyro_uq.characterize.runner import FULL, QUICK, characterize, write_outputs
+from gyro_uq.parallel import ClusterError, add_cluster_arguments, cluster_from_arguments
 
 __all__ = ["main"]
 
@@ -27,7 +28,11 @@ _EPILOG = """procedures (each writes a plot; the figures go into datasheet.md/.j
   temperature  temperature steps: bias and scale-factor temperature coefficients.
 outputs: DIR/datasheet.md, datasheet.json, imu.yaml (Kalibr), *.png; with --devices N the population's
 mean, std and 95 % interval of every figure. Offline output is reproducible bit for bit for a seed.
-exit codes: 0 done, 2 bad input (unknown device, record too short, --live)."""
+cluster: --workers N measures the devices in instance ranges on N local Dask worker processes
+(127.0.0.1), --scheduler ADDRESS on an existing Dask cluster, --task-instances K devices per task
+(docs/characterize.md, docs/distributed.md). The datasheet is the same, bit for bit, as in one process.
+exit codes: 0 done, 2 bad input (unknown device, record too short, --live, a bad value found in a task,
+an unreachable --scheduler)."""
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -51,6 +56,7 @@ def _parser() -> argparse.ArgumentParser:
         help="black-box mode against a running gyro_sim node over DDS: NOT YET AVAILABLE (exit 2)",
     )
     parser.add_argument("--namespace", help="node namespace for --live (reserved; not yet available)")
+    add_cluster_arguments(parser)
     return parser
 
 
@@ -65,6 +71,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
         if args.devices < 1:
             raise CharacterizationError(f"--devices {args.devices}; allowed: >= 1")
+        cluster = cluster_from_arguments(args)
         device = load_bench_device(args.device)
         settings = QUICK if args.quick else FULL
         if args.allan_duration is not None:
@@ -75,13 +82,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         total = settings.samples(device.output_rate, 0.2) * args.devices
         with tqdm(total=total, unit="sample", unit_scale=True, disable=args.no_progress, file=sys.stderr) as bar:
-
-            def advance(samples: int) -> None:
-                bar.update(samples * args.devices)
-
-            result = characterize(device, args.devices, args.seed, settings, progress=advance)
+            result = characterize(device, args.devices, args.seed, settings, progress=bar.update, cluster=cluster)
         write_outputs(result, args.out)
-    except CharacterizationError as error:
+    except (ValueError, ClusterError) as error:
+        # CharacterizationError is a ValueError; a task's error on Dask is re-raised as itself, so the
+        # message is the one a single-process run prints.
         print(f"gyro_characterize: error: {error}", file=sys.stderr)
         return 2
     print(f"gyro_characterize: wrote {args.out}/datasheet.md, datasheet.json, imu.yaml and plots")

@@ -1,4 +1,9 @@
-"""The whole characterisation of one part: every procedure, the datasheet figures, the files and plots."""
+"""The whole characterisation of one part: every procedure, the datasheet figures, the files and plots.
+
+The procedures run on instance ranges of the population (:mod:`gyro_uq.characterize.ranges`), in process
+or on Dask (:class:`gyro_uq.parallel.ClusterSettings`); the datasheet rows are built here from the merged
+per-device results, so a seed gives the same rows, to the last bit, however the devices were split.
+"""
 
 from __future__ import annotations
 
@@ -11,15 +16,18 @@ import numpy as np
 
 from gyro_sim.device import Device
 from gyro_sim.device.units import G0
-from gyro_uq.characterize.acceleration import AXES, AccelerationResult, plot_acceleration, run_acceleration
-from gyro_uq.characterize.allan_deviation import AllanResult, check_record, plot_allan, run_allan
-from gyro_uq.characterize.bandwidth import BandwidthResult, plot_bandwidth, run_bandwidth
-from gyro_uq.characterize.bias import BiasResult, plot_bias, run_bias
+from gyro_uq.characterize.acceleration import AXES, AccelerationResult, plot_acceleration
+from gyro_uq.characterize.allan_deviation import AllanResult, check_record, plot_allan
+from gyro_uq.characterize.bandwidth import BandwidthResult, plot_bandwidth
+from gyro_uq.characterize.bias import BiasResult, plot_bias
 from gyro_uq.characterize.datasheet import write_datasheet_json, write_datasheet_markdown, write_kalibr
-from gyro_uq.characterize.device_under_test import DeviceUnderTest
+from gyro_uq.characterize.errors import CharacterizationError
 from gyro_uq.characterize.figures import Figure, FigureSummary, summarize
-from gyro_uq.characterize.scale_factor import ScaleFactorResult, plot_scale_factor, run_scale_factor
-from gyro_uq.characterize.temperature import TemperatureResult, plot_temperature, run_temperature
+from gyro_uq.characterize.ranges import measure_population
+from gyro_uq.characterize.scale_factor import ScaleFactorResult, plot_scale_factor
+from gyro_uq.characterize.settings import FULL, QUICK, Settings
+from gyro_uq.characterize.temperature import TemperatureResult, plot_temperature
+from gyro_uq.parallel import ClusterSettings, RangeExecutor
 
 __all__ = ["COMPOSITION", "FULL", "QUICK", "Characterization", "Settings", "characterize", "write_outputs"]
 
@@ -29,40 +37,6 @@ COMPOSITION = (
     "integrates the error model; the thesis' exponential drift is off."
 )
 _DEG = 180.0 / math.pi
-
-
-@dataclasses.dataclass(frozen=True)
-class Settings:
-    """Record lengths and table sizes of the procedures (seconds, counts)."""
-
-    allan_duration: float
-    tau_max: float | None
-    table_points: int
-    table_dwell: float
-    sweep_points: int
-    bias_duration: float
-    turn_on_starts: int
-    turn_on_duration: float
-    tumble_dwell: float
-    temperature_steps: tuple[float, ...]
-    temperature_dwell: float
-
-    def samples(self, output_rate: float, settle: float) -> int:
-        """Rough count of output samples all procedures run (for the progress bar)."""
-        seconds = (
-            self.allan_duration
-            + self.table_points * (settle + self.table_dwell)
-            + (self.sweep_points + 5) * (settle + 10.0)
-            + self.bias_duration
-            + self.turn_on_starts * self.turn_on_duration
-            + 6 * self.tumble_dwell
-            + 3 * len(self.temperature_steps) * (settle + self.temperature_dwell)
-        )
-        return round(seconds * output_rate)
-
-
-FULL = Settings(7200.0, None, 21, 10.0, 12, 600.0, 10, 30.0, 30.0, (-30.0, -15.0, 0.0, 15.0, 30.0), 10.0)
-QUICK = Settings(1200.0, None, 11, 5.0, 8, 60.0, 5, 10.0, 10.0, (-20.0, 0.0, 20.0), 5.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,17 +61,39 @@ def characterize(
     devices: int = 1,
     seed: int = 0,
     settings: Settings = FULL,
-    progress: Callable[[int], None] | None = None,
+    progress: Callable[[int], object] | None = None,
+    *,
+    cluster: ClusterSettings | None = None,
+    say: Callable[[str], object] | None = None,
 ) -> Characterization:
-    """Run every procedure on N devices of ``device`` and build the datasheet rows."""
+    """Run every procedure on N devices of ``device`` and build the datasheet rows.
+
+    Parameters
+    ----------
+    device : Device
+        The part.
+    devices : int
+        Number of devices N (instances 0 … N − 1 of ``seed``), >= 1.
+    seed : int
+        Population seed, >= 0.
+    settings : Settings
+        Record lengths and table sizes (:data:`FULL`, :data:`QUICK`).
+    progress : callable, optional
+        Called with device-samples done (output samples × devices), about
+        ``settings.samples(output_rate, 0.2) · N`` in all.
+    cluster : ClusterSettings, optional
+        Where the instance ranges run: in process (default, one range), a LocalCluster or an existing
+        Dask scheduler. It never changes a result.
+    say : callable, optional
+        Where a cluster's address and dashboard are reported (default: stderr).
+    """
+    if int(devices) != devices or devices < 1:
+        raise CharacterizationError(f"devices={devices!r}; allowed: a whole number >= 1")
     check_record(settings.allan_duration, settings.tau_max or settings.allan_duration / 3.0)
-    dut = DeviceUnderTest(device, devices, seed)
-    allan = run_allan(dut, settings.allan_duration, settings.tau_max, progress=progress)
-    table = run_scale_factor(dut, settings.table_points, settings.table_dwell, progress=progress)
-    sweep = run_bandwidth(dut, settings.sweep_points, progress=progress)
-    bias = run_bias(dut, settings.bias_duration, settings.turn_on_starts, settings.turn_on_duration, progress=progress)
-    tumble = run_acceleration(dut, settings.tumble_dwell, progress=progress)
-    thermal = run_temperature(dut, settings.temperature_steps, settings.temperature_dwell, progress=progress)
+    with RangeExecutor(cluster, say=say) as executor:
+        m = measure_population(executor, device, int(devices), seed, settings, progress)
+    allan, table, sweep, bias = m.allan, m.scale_factor, m.bandwidth, m.bias
+    tumble, thermal = m.acceleration, m.temperature
     rows = [summarize(f) for f in _figures(device, allan, table, bias, sweep, tumble, thermal)]
     return Characterization(device, devices, seed, settings, allan, table, bias, sweep, tumble, thermal, rows)
 
