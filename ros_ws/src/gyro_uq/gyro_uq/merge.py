@@ -16,6 +16,9 @@ loss counters. The per-time ensemble rows are kept by a node only for its ``ense
 were published and recorded as they went); in the merge a row survives only where no part had released it
 already, so every merged row is complete.
 
+Triads (``axes`` xyz): every statistic is per axis (channels ``data/x`` … ``raw/z``) and merges axis by
+axis; a single-axis (``axes`` z) part and a triad part are refused with an error naming both files.
+
 Segments (:mod:`gyro_uq.stats.segments`): each part's segments are matched by time origin. Segments of equal
 origin (one emulator run seen by several nodes) merge; different origins (an emulator restart) stay
 separate segments, ordered by origin. The merged ``uq_summary.json`` (the last segment at the top level,
@@ -23,8 +26,9 @@ the others in ``earlier_segments``) and ``uq_summary.md`` are written to the out
 2 on bad input.
 
 Before merging, :func:`gyro_uq.merge_checks.check_parts` refuses parts that are not pieces of one run,
-naming the two files and what conflicts: different UQ settings, emulator model or seed, true parameters of
-one instance, or instances held by both parts at the same times (overlapping shard instance ranges).
+naming the two files and what conflicts: different axes (z vs xyz), different UQ settings, emulator model
+or seed, true parameters of one instance, or instances held by both parts at the same times (overlapping
+shard instance ranges).
 """
 
 from __future__ import annotations

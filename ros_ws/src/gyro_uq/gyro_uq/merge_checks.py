@@ -6,6 +6,10 @@ configuration and seed, the same UQ settings, and every (instance, time) sample 
 summaries as files (so that an error can name them) and raises :class:`MergeConflict` naming what
 conflicts and the two parts:
 
+* **axes**: one part holds single-axis statistics (``axes`` z: channels ``data``, ``raw``) and the other
+  triad statistics (``axes`` xyz: channels ``data/x`` … ``raw/z``); triad parts merge axis by axis, but a
+  z part cannot be merged into a triad (its z channel is not the triad's z axis run, and its x and y are
+  missing), so the mix is refused before anything else;
 * **settings**: the UQ settings of the parts (sample period, steady window, confidence, …) differ; the
   error lists every differing setting with both values;
 * **run**: the emulator ``model`` or ``seed`` (from each instance's ``true_parameters``) differ;
@@ -68,6 +72,18 @@ def instance_ranges(instances: Iterable[int]) -> str:
         else:
             runs.append((value, value))
     return ", ".join(str(a) if a == b else f"{a}-{b}" for a, b in runs)
+
+
+def _axes_conflict(a: MergePart, b: MergePart) -> str | None:
+    mine, theirs = a.segments[0].settings.axes, b.segments[0].settings.axes
+    if mine == theirs:
+        return None
+    kinds = {"z": "single-axis", "xyz": "triad"}
+    return (
+        f"{a.name} holds {kinds.get(mine, mine)} statistics (axes {mine}) and {b.name} {kinds.get(theirs, theirs)} "
+        f"statistics (axes {theirs}): parts of different axes configurations do not merge; merge the z parts "
+        "and the xyz parts separately"
+    )
 
 
 def _settings_conflict(a: MergePart, b: MergePart) -> str | None:
@@ -147,9 +163,9 @@ def check_parts(parts: Sequence[MergePart]) -> None:
     Raises
     ------
     MergeConflict
-        At the first conflicting pair: settings, run (model, seed), true parameters, or instance overlap.
+        At the first conflicting pair: axes, settings, run (model, seed), true parameters, or instance overlap.
     """
-    for check in (_settings_conflict, _run_conflict, _parameters_conflict, _overlap_conflict):
+    for check in (_axes_conflict, _settings_conflict, _run_conflict, _parameters_conflict, _overlap_conflict):
         for a, b in combinations(parts, 2):
             problem = check(a, b)
             if problem:

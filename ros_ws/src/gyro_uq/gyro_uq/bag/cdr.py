@@ -1,4 +1,4 @@
-"""Fast extraction of the stamp and the z component from serialized Imu and Vector3Stamped messages.
+"""Fast extraction of the stamp and the rate vector (any of x, y, z) from serialized Imu and Vector3Stamped messages.
 
 A UQ node with 100 instances at 200 Hz receives tens of thousands of messages a second. Deserializing each
 into an rclpy message object costs more than the statistics; the two fields the statistics need sit at
@@ -9,13 +9,16 @@ Layout (XCDR1 little endian, what rclpy writes on x86/ARM): a 4-byte encapsulati
 ``00 01 00 00``, then the message with each field aligned to its size relative to the end of that header.
 ``std_msgs/Header`` is ``stamp.sec`` (int32) at 4, ``stamp.nanosec`` (uint32) at 8, the ``frame_id``
 length L (uint32, including the terminating NUL) at 12 and its characters from 16. Everything after the
-header is float64, aligned to 8, and of fixed size, so the z component is at a fixed distance from the end
-of the message whatever the frame id:
+header is float64, aligned to 8, and of fixed size, so each vector component is at a fixed distance from
+the end of the message whatever the frame id (x, y, z are consecutive doubles):
 
 * ``sensor_msgs/msg/Imu``: 296 bytes follow the header (orientation 4, its covariance 9,
-  angular_velocity 3, covariance 9, linear_acceleration 3, covariance 9 doubles); angular_velocity.z is
-  176 bytes before the end.
-* ``geometry_msgs/msg/Vector3Stamped``: 24 bytes follow; vector.z is the last 8.
+  angular_velocity 3, covariance 9, linear_acceleration 3, covariance 9 doubles); angular_velocity.x, .y,
+  .z start 192, 184 and 176 bytes before the end.
+* ``geometry_msgs/msg/Vector3Stamped``: 24 bytes follow; vector.x, .y, .z are the last 24, 16 and 8.
+
+A single-axis gyro (the emulator's ``axes:=z``) needs only z (:func:`extract_stamped_z`); a triad
+(``axes:=xyz``) all three (:func:`extract_stamped_vector`), read in the same vectorised pass.
 
 Each message's length is checked against the header's L; a message that does not fit the layout (big
 endian, or a different type) is decoded with ``rclpy.serialization`` instead, so the fast path is never
@@ -32,9 +35,11 @@ from numpy.typing import NDArray
 
 from gyro_sim.naming import NANOSECONDS, ns_from_stamp
 
-__all__ = ["LAYOUTS", "StampedLayout", "extract_stamped_z", "stamp_ns_of"]
+__all__ = ["AXES", "LAYOUTS", "Kind", "StampedLayout", "extract_stamped_vector", "extract_stamped_z", "stamp_ns_of"]
 
 _LITTLE_ENDIAN_CDR: Final = b"\x00\x01"
+AXES: Final = "xyz"
+"""The vector components, in message order (REP-103 sensor frame)."""
 
 
 class StampedLayout:
@@ -55,6 +60,18 @@ class StampedLayout:
         self.tail_size = tail_size
         self.z_from_end = z_from_end
 
+    def component_from_end(self, axis: str) -> int:
+        """Distance of one component's first byte from the end of the message [bytes].
+
+        Raises
+        ------
+        ValueError
+            If ``axis`` is not one of x, y, z.
+        """
+        if len(axis) != 1 or axis not in AXES:
+            raise ValueError(f"axis={axis!r} is not a vector component; use one of {tuple(AXES)}")
+        return self.z_from_end + 8 * (AXES.index("z") - AXES.index(axis))
+
     def expected_length(self, frame_id_length: NDArray[np.int64]) -> NDArray[np.int64]:
         """Total message length for a frame id of L bytes (NUL included) [bytes]."""
         header = 12 + frame_id_length
@@ -74,7 +91,17 @@ def stamp_ns_of(sec: NDArray[np.int64], nanosec: NDArray[np.int64]) -> NDArray[n
     return sec.astype(np.int64) * NANOSECONDS + nanosec.astype(np.int64)
 
 
-def _decode_slow(messages: Sequence[bytes], kind: Kind) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+def _check_components(components: str) -> str:
+    if not components or any(c not in AXES for c in components) or len(set(components)) != len(components):
+        raise ValueError(
+            f"components={components!r} must name distinct vector components among {AXES!r}, e.g. 'z' or 'xyz'"
+        )
+    return components
+
+
+def _decode_slow(
+    messages: Sequence[bytes], kind: Kind, components: str
+) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
     # Only for messages outside the fast layout; imported lazily so that the module needs no ROS otherwise.
     from rclpy.serialization import deserialize_message
 
@@ -83,16 +110,78 @@ def _decode_slow(messages: Sequence[bytes], kind: Kind) -> tuple[NDArray[np.int6
     else:
         from geometry_msgs.msg import Vector3Stamped as cls
     stamps = np.empty(len(messages), np.int64)
-    values = np.empty(len(messages), np.float64)
+    values = np.empty((len(messages), len(components)), np.float64)
     for i, data in enumerate(messages):
         msg = deserialize_message(bytes(data), cls)
         stamps[i] = ns_from_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec)
-        values[i] = msg.angular_velocity.z if kind == "imu" else msg.vector.z
+        vector = msg.angular_velocity if kind == "imu" else msg.vector
+        values[i] = [getattr(vector, c) for c in components]
+    return stamps, values
+
+
+def extract_stamped_vector(
+    messages: Sequence[bytes], kind: Kind = "imu", components: str = AXES
+) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """Header stamps and the chosen vector components of a batch of serialized messages, in the order given.
+
+    Parameters
+    ----------
+    messages : sequence of bytes
+        CDR bytes from ``raw=True`` subscriptions or a bag, all of the type ``kind``.
+    kind : {"imu", "vector3_stamped"}
+        ``sensor_msgs/msg/Imu`` (angular_velocity) or ``geometry_msgs/msg/Vector3Stamped`` (vector).
+    components : str
+        Which components, in the order wanted: ``"xyz"`` (default), ``"z"``, ``"x"``, ``"zx"``, ...
+
+    Returns
+    -------
+    stamps : ndarray of int64, shape (M,)
+        header.stamp [ns].
+    values : ndarray of float64, shape (M, len(components))
+        The components [rad/s for gyro rates], one column each in the order of ``components``.
+
+    Raises
+    ------
+    ValueError
+        If ``components`` names anything but distinct x, y, z.
+    """
+    columns = _check_components(components)
+    layout = LAYOUTS[kind]
+    count = len(messages)
+    stamps = np.empty(count, np.int64)
+    values = np.empty((count, len(columns)), np.float64)
+    if count == 0:
+        return stamps, values
+    offsets = [layout.component_from_end(c) for c in columns]
+    lengths = np.fromiter((len(m) for m in messages), np.int64, count)
+    slow: list[int] = []
+    # Messages of one length share one layout (only the frame id varies, and the length fixes its padded
+    # size), so each length is one vectorised read. A stream has one frame id: usually one group.
+    for length in np.unique(lengths).tolist():
+        rows = np.flatnonzero(lengths == length)
+        if length < 4 + 16 + layout.tail_size:
+            slow.extend(rows.tolist())
+            continue
+        block = np.frombuffer(b"".join(messages[i] for i in rows.tolist()), np.uint8).reshape(rows.size, length)
+        frame_len = block[:, 12:16].view("<u4")[:, 0].astype(np.int64)
+        fits = (block[:, 0] == 0) & (block[:, 1] == 1) & (layout.expected_length(frame_len) == length)
+        good = rows[fits]
+        stamps[good] = stamp_ns_of(block[fits, 4:8].view("<i4")[:, 0], block[fits, 8:12].view("<u4")[:, 0])
+        for column, from_end in enumerate(offsets):
+            start = length - from_end
+            values[good, column] = block[fits, start : start + 8].view("<f8")[:, 0]
+        slow.extend(rows[~fits].tolist())
+    if slow:
+        slow_stamps, slow_values = _decode_slow([messages[i] for i in slow], kind, columns)
+        stamps[slow] = slow_stamps
+        values[slow] = slow_values
     return stamps, values
 
 
 def extract_stamped_z(messages: Sequence[bytes], kind: Kind = "imu") -> tuple[NDArray[np.int64], NDArray[np.float64]]:
     """Header stamps and z components of a batch of serialized messages, in the order given.
+
+    The single-axis case of :func:`extract_stamped_vector`.
 
     Parameters
     ----------
@@ -108,31 +197,5 @@ def extract_stamped_z(messages: Sequence[bytes], kind: Kind = "imu") -> tuple[ND
     values : ndarray of float64, shape (M,)
         The z component [rad/s for gyro rates].
     """
-    layout = LAYOUTS[kind]
-    count = len(messages)
-    stamps = np.empty(count, np.int64)
-    values = np.empty(count, np.float64)
-    if count == 0:
-        return stamps, values
-    lengths = np.fromiter((len(m) for m in messages), np.int64, count)
-    slow: list[int] = []
-    # Messages of one length share one layout (only the frame id varies, and the length fixes its padded
-    # size), so each length is one vectorised read. A stream has one frame id: usually one group.
-    for length in np.unique(lengths).tolist():
-        rows = np.flatnonzero(lengths == length)
-        if length < 4 + 16 + layout.tail_size:
-            slow.extend(rows.tolist())
-            continue
-        block = np.frombuffer(b"".join(messages[i] for i in rows.tolist()), np.uint8).reshape(rows.size, length)
-        frame_len = block[:, 12:16].view("<u4")[:, 0].astype(np.int64)
-        fits = (block[:, 0] == 0) & (block[:, 1] == 1) & (layout.expected_length(frame_len) == length)
-        good = rows[fits]
-        stamps[good] = stamp_ns_of(block[fits, 4:8].view("<i4")[:, 0], block[fits, 8:12].view("<u4")[:, 0])
-        start = length - layout.z_from_end
-        values[good] = block[fits, start : start + 8].view("<f8")[:, 0]
-        slow.extend(rows[~fits].tolist())
-    if slow:
-        slow_stamps, slow_values = _decode_slow([messages[i] for i in slow], kind)
-        stamps[slow] = slow_stamps
-        values[slow] = slow_values
-    return stamps, values
+    stamps, values = extract_stamped_vector(messages, kind, "z")
+    return stamps, values[:, 0]

@@ -13,6 +13,12 @@ many instances from ``first_instance``; else (0) instances are *discovered*: eve
 list the subscriptions exist before the emulator starts, so no early sample is missed while discovering.
 An instance's index is the number at the end of its namespace (``gyro_007`` → 7), else its position in the
 list plus ``first_instance``.
+
+Axes
+----
+``axes`` (the emulator's parameter of the same name and meaning): ``z`` (default) for single-axis gyros,
+whose rate is ``angular_velocity.z``; ``xyz`` for triads, whose every Imu message carries x, y, z and whose
+truth is the full rate vector: the statistics are then per axis (:mod:`gyro_uq.stats.axes`).
 """
 
 from __future__ import annotations
@@ -25,6 +31,7 @@ from typing import Any, Final
 
 from gyro_sim.naming import IMU_DATA, IMU_DATA_RAW, TRUE_PARAMETERS, TRUTH_RATE, instance_namespaces, join_topic
 from gyro_uq.stats.accumulator import UqSettings
+from gyro_uq.stats.axes import AXES_CHOICES
 
 __all__ = [
     "UQ_PARAMETERS",
@@ -63,6 +70,12 @@ UQ_PARAMETERS: Final[Mapping[str, UqParameter]] = {
             "shared",
             "shared: one emulator feeds every instance the same input, so only the first instance's truth "
             "topic is subscribed (a third fewer messages); per_instance: every instance's own truth",
+        ),
+        UqParameter(
+            "axes",
+            "z",
+            "z: single-axis gyros (rate about z); xyz: triads, one Imu with x, y, z per sample and statistics "
+            "per axis (the emulator's parameter of the same name)",
         ),
         UqParameter("output_rate", 200.0, "the emulator's output rate: sample period of the time grid", "Hz"),
         UqParameter(
@@ -151,6 +164,7 @@ class UqNodeConfig:
     truth_topic: str
     parameters_topic: str
     truth_mode: str
+    axes: str
     output_rate: float
     time_origin_ns: int
     steady_start: float
@@ -257,6 +271,8 @@ class UqNodeConfig:
             raise ValueError(f"confidence={merged['confidence']!r} must lie in (0, 1)")
         if merged["truth_mode"] not in _TRUTH_MODES:
             raise ValueError(f"truth_mode={merged['truth_mode']!r} is not allowed; use one of {_TRUTH_MODES}")
+        if merged["axes"] not in AXES_CHOICES:
+            raise ValueError(f"axes={merged['axes']!r} is not allowed; use one of {AXES_CHOICES}")
         if merged["executor"] not in _EXECUTORS:
             raise ValueError(f"executor={merged['executor']!r} is not allowed; use one of {_EXECUTORS}")
         for name in ("namespace_pattern", "record_exclude"):
@@ -291,6 +307,7 @@ class UqNodeConfig:
             convergence_rtol=self.convergence_rtol,
             ensemble_window=self.ensemble_window,
             convergence_max_points=self.convergence_max_points,
+            axes=self.axes,
         )
 
     def fixed_namespaces(self) -> list[str] | None:

@@ -13,6 +13,16 @@ rate stream joined with the truth at equal time index: the rate error e = ω̂ �
 arrived. Truth may be per instance or shared by all (key :data:`SHARED`); an instance without truth of its
 own uses the shared one.
 
+Axes
+----
+``settings.axes`` (:mod:`gyro_uq.stats.axes`) is ``"z"`` for single-axis gyros: one value per sample, the
+channels ``data`` and ``raw``. With ``"xyz"`` (triads) every sample of every stream is the vector
+(x, y, z), values of shape (M, 3), and each rate stream gives three channels ``<stream>/x``, ``/y``,
+``/z``: the error of axis a is ω̂_a − Ω_a, and every statistic below is computed per channel, i.e. per
+axis. A sample (one message) is accepted or dropped whole (a non-finite component drops it), so the loss
+counters stay per stream and message; the per-channel ``matched``/``unmatched`` are then equal across the
+axes of a stream. The truth is settled when no component changed (:class:`~gyro_uq.stats.stores.TruthStore`).
+
 Time
 ----
 Stamps [ns] are quantised to integer time indices k = round(stamp/P) with the sample period P
@@ -74,6 +84,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gyro_uq.stats._checks import check_at_least, check_confidence
+from gyro_uq.stats.axes import channel_names, channel_stream, check_axes
 from gyro_uq.stats.convergence import convergence_point, ensemble_convergence
 from gyro_uq.stats.counters import LOSS_COUNTERS, StreamCounters
 from gyro_uq.stats.intervals import time_index_from_stamp
@@ -164,6 +175,9 @@ class UqSettings:
         Length of the temporal convergence table [time points] (None: the whole steady window). The
         table's blocks of ``convergence_step`` points are stored per instance, so an unbounded window
         grows with run time; the temporal statistics themselves always cover the whole window.
+    axes : {"z", "xyz"}
+        Single-axis gyros (one rate about z per sample) or triads (x, y, z per sample; statistics per
+        axis), see the module docstring. Parts of different axes never merge.
     """
 
     sample_period_ns: int
@@ -180,8 +194,10 @@ class UqSettings:
     convergence_rtol: float = 0.05
     ensemble_window: float | None = None
     convergence_max_points: int | None = None
+    axes: str = "z"
 
     def __post_init__(self) -> None:
+        check_axes(self.axes)
         if isinstance(self.sample_period_ns, bool) or int(self.sample_period_ns) <= 0:
             raise ValueError(f"sample_period_ns={self.sample_period_ns!r} must be a positive number of ns")
         object.__setattr__(self, "sample_period_ns", int(self.sample_period_ns))
@@ -252,7 +268,10 @@ class UqAccumulator:
         self._period_ns = settings.sample_period_ns
         self.origin_ns: int | None = None
         self._origin_index = 0
-        self._channels: dict[str, ChannelStatistics] = {c: ChannelStatistics() for c in CHANNELS}
+        self._width = len(settings.axes)  # components per sample: 1 (z) or 3 (x, y, z)
+        self._channels: dict[str, ChannelStatistics] = {
+            c: ChannelStatistics() for c in channel_names(settings.axes, CHANNELS)
+        }
         self._truth: dict[int, TruthStore] = {}
         self._pending: dict[str, list[tuple[IntArray, IntArray, FloatArray]]] = {c: [] for c in CHANNELS}
         self.counters: dict[tuple[str, int], StreamCounters] = {}
@@ -307,8 +326,9 @@ class UqAccumulator:
             Instance of each sample (``SHARED`` for a truth shared by all instances).
         stamps_ns : array_like of int, shape (M,)
             header.stamp [ns].
-        values : array_like of float, shape (M,)
-            Rate [rad/s].
+        values : array_like of float, shape (M,), or (M, 3) with ``axes`` "xyz"
+            Rate [rad/s]; for a triad one row (x, y, z) per sample. A sample with a non-finite component
+            is dropped whole.
 
         Returns
         -------
@@ -321,10 +341,8 @@ class UqAccumulator:
         if stamps.size and not np.issubdtype(stamps.dtype, np.integer):
             raise ValueError(f"stamps_ns has dtype {stamps.dtype}; integer nanoseconds are required")
         stamps = stamps.astype(np.int64, copy=False)
-        vals = np.asarray(values, np.float64).reshape(-1)
+        vals = self._sample_rows(values, stamps.size)
         keys = np.broadcast_to(np.asarray(instance, np.int64), stamps.shape)
-        if stamps.shape != vals.shape:
-            raise ValueError(f"stamps_ns has {stamps.size} entries and values {vals.size}; they must be equal")
         if stamps.size == 0:
             return 0
         if stream != "truth" and np.any(keys < 0):
@@ -332,7 +350,7 @@ class UqAccumulator:
         if self.origin_ns is None:
             self.set_origin(int(stamps.min()) - self._period_ns)
         index = time_index_from_stamp(stamps, self._period_ns)
-        keep = np.isfinite(vals)
+        keep = np.asarray(np.isfinite(vals).all(axis=1), bool)  # a sample is kept or dropped whole
         order = np.argsort(keys, kind="stable")
         sorted_keys = keys[order]
         bounds = np.flatnonzero(np.diff(sorted_keys)) + 1
@@ -350,11 +368,26 @@ class UqAccumulator:
             order = np.argsort(keys, kind="stable")
             for rows in np.split(order, np.flatnonzero(np.diff(keys[order])) + 1):
                 if rows.size:
-                    store = self._truth.setdefault(int(keys[rows[0]]), TruthStore())
+                    store = self._truth.setdefault(int(keys[rows[0]]), TruthStore(self._width))
                     store.add(index[rows], vals[rows], self.settings.truth_tolerance)
         elif index.size:
             self._pending[stream].append((keys.copy(), index, vals))
         return int(index.size)
+
+    def _sample_rows(self, values: ArrayLike, count: int) -> FloatArray:
+        """``values`` as (M, width) rows: one component per sample (axes z), three for a triad."""
+        vals = np.asarray(values, np.float64)
+        if self._width == 1:
+            vals = vals.reshape(-1)
+            if vals.size != count:
+                raise ValueError(f"stamps_ns has {count} entries and values {vals.size}; they must be equal")
+            return vals[:, None]
+        if vals.shape != (count, self._width):
+            raise ValueError(
+                f"values has shape {vals.shape} for {count} stamps; with axes={self.settings.axes!r} one row "
+                f"(x, y, z) per sample is required: shape ({count}, {self._width})"
+            )
+        return vals
 
     def add_metadata(self, name: str, values: Mapping[str, Any]) -> None:
         """Keep key/value metadata (e.g. an instance's true parameters) for the summary."""
@@ -387,10 +420,11 @@ class UqAccumulator:
                     pending.append((keys[waiting], index[waiting], rate[waiting]))
                 lost = ~found & expired
                 if lost.any():
-                    unmatched = self._channels[stream].unmatched
                     lost_keys, lost_counts = np.unique(keys[lost], return_counts=True)
-                    for k, c in zip(lost_keys.tolist(), lost_counts.tolist(), strict=True):
-                        unmatched[k] = unmatched.get(k, 0) + c
+                    for name in self._stream_channels(stream):
+                        unmatched = self._channels[name].unmatched
+                        for k, c in zip(lost_keys.tolist(), lost_counts.tolist(), strict=True):
+                            unmatched[k] = unmatched.get(k, 0) + c
                 keys, index, rate, truth, changed = keys[found], index[found], rate[found], truth[found], changed[found]
             total += self._accumulate(stream, keys, index, rate, truth, changed)
         if self.newest_index is not None:
@@ -400,7 +434,7 @@ class UqAccumulator:
 
     def _lookup_truth(self, keys: IntArray, index: IntArray) -> tuple[BoolArray, FloatArray, IntArray]:
         found = np.zeros(index.size, bool)
-        truth = np.zeros(index.size)
+        truth = np.zeros((index.size, self._width))
         changed = np.zeros(index.size, np.int64)
         own = [k for k in self._truth if k != SHARED]
         if own:
@@ -416,12 +450,34 @@ class UqAccumulator:
             found[rest], truth[rest], changed[rest] = shared.lookup(index[rest])
         return found, truth, changed
 
+    def _stream_channels(self, stream: str) -> tuple[str, ...]:
+        """The channels of one rate stream: itself (axes z), or one per axis in the order x, y, z."""
+        return channel_names(self.settings.axes, (stream,))
+
     def _accumulate(
         self, stream: str, keys: IntArray, index: IntArray, rate: FloatArray, truth: FloatArray, changed: IntArray
     ) -> int:
+        """Matched samples of one rate stream, ``rate`` and ``truth`` (M, width): into each axis' channel."""
         if index.size == 0:
             return 0
-        channel = self._channels[stream]
+        steady = self.steady_mask(index, changed)
+        # The fit uses every settled sample after the transient: steady_end bounds only the temporal
+        # statistics, so that a run can keep the thesis' constant-input window and still excite the fit.
+        fit = self.steady_mask(index, changed, use_end=False)
+        for column, name in enumerate(self._stream_channels(stream)):
+            self._accumulate_channel(self._channels[name], keys, index, rate[:, column], truth[:, column], steady, fit)
+        return int(index.size)
+
+    def _accumulate_channel(
+        self,
+        channel: ChannelStatistics,
+        keys: IntArray,
+        index: IntArray,
+        rate: FloatArray,
+        truth: FloatArray,
+        steady: BoolArray,
+        fit: BoolArray,
+    ) -> None:
         error = rate - truth
         pair = np.stack((rate, error), axis=1)
         retained = channel.ensemble.retained(index)
@@ -432,7 +488,6 @@ class UqAccumulator:
         matched_keys, matched_counts = np.unique(keys, return_counts=True)
         for k, c in zip(matched_keys.tolist(), matched_counts.tolist(), strict=True):
             channel.matched[k] = channel.matched.get(k, 0) + c
-        steady = self.steady_mask(index, changed)
         if steady.any():
             k_s, i_s = keys[steady], index[steady]
             channel.temporal.add(k_s, pair[steady])
@@ -440,12 +495,8 @@ class UqAccumulator:
             # The convergence table ends at convergence_max_points: its blocks do not grow with run time.
             inside = block < self._convergence_blocks if self._convergence_blocks is not None else slice(None)
             channel.blocks.add((k_s * _BLOCK_KEY + block)[inside], error[steady][inside][:, None])
-        # The fit uses every settled sample after the transient: steady_end bounds only the temporal
-        # statistics, so that a run can keep the thesis' constant-input window and still excite the fit.
-        fit = self.steady_mask(index, changed, use_end=False)
         if fit.any():
             channel.fits.add(keys[fit], truth[fit], rate[fit])
-        return int(index.size)
 
     def steady_mask(self, index: IntArray, truth_changed_at: IntArray | None = None, use_end: bool = True) -> BoolArray:
         """Which time indices are steady (inside the window, and settled truth if ``settle_time`` > 0).
@@ -503,13 +554,18 @@ class UqAccumulator:
         """Instances with any rate sample."""
         return sorted({i for (s, i) in self.counters if s != "truth"})
 
+    @property
+    def channels(self) -> tuple[str, ...]:
+        """Every statistics channel: ``data``, ``raw`` (axes z) or ``data/x`` … ``raw/z`` (axes xyz)."""
+        return tuple(self._channels)
+
     def channels_with_data(self) -> list[str]:
         """Channels with matched samples."""
-        return [c for c in CHANNELS if self._channels[c].matched]
+        return [c for c in self._channels if self._channels[c].matched]
 
     def _channel(self, channel: str) -> ChannelStatistics:
-        if channel not in CHANNELS:
-            raise ValueError(f"channel={channel!r} is not known; use one of {CHANNELS}")
+        if channel not in self._channels:
+            raise ValueError(f"channel={channel!r} is not known; use one of {tuple(self._channels)}")
         return self._channels[channel]
 
     def ensemble_table(
@@ -563,13 +619,14 @@ class UqAccumulator:
             ``scale_factor`` [1], ``scale_factor_stderr``, ``residual_std``, ``excited``.
         """
         data = self._channel(channel)
+        stream = channel_stream(channel)  # the loss counters are per message stream, shared by its axes
         instances = self.instances
         table: dict[str, NDArray[Any]] = {"instance": np.asarray(instances, np.int64)}
         for name in LOSS_COUNTERS:
             table[name] = np.array(
-                [getattr(self.counters.get((channel, i), StreamCounters()), name) for i in instances], np.int64
+                [getattr(self.counters.get((stream, i), StreamCounters()), name) for i in instances], np.int64
             )
-        edges = self.edge_missing(channel)
+        edges = self.edge_missing(stream)
         table["missing_start"] = np.array([edges.get(i, (0, 0))[0] for i in instances], np.int64)
         table["missing_end"] = np.array([edges.get(i, (0, 0))[1] for i in instances], np.int64)
         table["truth_missing"] = np.array([self._truth_counters(i).missing for i in instances], np.int64)
@@ -767,9 +824,11 @@ class UqAccumulator:
             entry["missing_end"] = sum(b for _, b in edges)
         for name in CHANNELS:
             if name in totals:
-                totals[name]["matched"] = sum(self._channels[name].matched.values())
-                totals[name]["unmatched"] = sum(self._channels[name].unmatched.values())
-                totals[name]["ensemble_expired"] = sum(self._channels[name].expired.values())
+                # Per message: every axis channel of a stream has the same counts; the first stands for all.
+                first = self._channels[self._stream_channels(name)[0]]
+                totals[name]["matched"] = sum(first.matched.values())
+                totals[name]["unmatched"] = sum(first.unmatched.values())
+                totals[name]["ensemble_expired"] = sum(first.expired.values())
         return totals
 
     def loss_details(self) -> dict[str, Any]:
@@ -847,7 +906,7 @@ class UqAccumulator:
             "loss_per_instance": self.loss_details(),
             "ensemble_window": {
                 "seconds": self.settings.ensemble_window,
-                "released_through_index": {c: self._channels[c].ensemble.released_through for c in CHANNELS},
+                "released_through_index": {c: s.ensemble.released_through for c, s in self._channels.items()},
                 "note": "the ensemble tables hold the rows still in the window; every earlier row was published",
             },
             "channels": channels,
@@ -900,6 +959,11 @@ class UqAccumulator:
                 f"UqAccumulator.to_dict() output of format {_FORMAT} is required"
             )
         result = cls(UqSettings(**data["settings"]), data["origin_ns"])
+        if set(data["channels"]) != set(result._channels):
+            raise ValueError(
+                f"state has channels {sorted(data['channels'])} but its settings have axes="
+                f"{result.settings.axes!r}, whose channels are {sorted(result._channels)}"
+            )
         result._channels = {name: ChannelStatistics.from_dict(channel) for name, channel in data["channels"].items()}
         result.counters = {(str(s), int(i)): StreamCounters.from_dict(c) for s, i, c in data["counters"]}
         result.metadata = {k: dict(v) for k, v in data["metadata"].items()}
@@ -916,8 +980,13 @@ class UqAccumulator:
         Raises
         ------
         ValueError
-            If settings or origins differ, or both parts hold a sample of the same stream and time.
+            If settings (axes first) or origins differ, or both parts hold a sample of the same stream and time.
         """
+        if other.settings.axes != self.settings.axes:
+            raise ValueError(
+                f"the accumulators have different axes ({self.settings.axes!r}, {other.settings.axes!r}): "
+                "single-axis and triad statistics do not merge"
+            )
         if other.settings != self.settings:
             raise ValueError("the accumulators have different settings; only equal settings merge")
         if other.origin_ns is None:

@@ -106,7 +106,9 @@ class SegmentedRun:
         if not jumped.any():
             return acc.add(stream, instance, stamps, values)
         keys = np.broadcast_to(np.asarray(instance, np.int64), stamps.shape)
-        vals = np.asarray(values, np.float64).reshape(-1)
+        vals = np.asarray(values, np.float64)
+        # One value per sample (axes z), or one (x, y, z) row per sample (a triad): split by rows.
+        vals = vals.reshape(-1) if self.settings.axes == "z" else vals.reshape(stamps.size, -1)
         accepted = acc.add(stream, keys[~jumped], stamps[~jumped], vals[~jumped]) if (~jumped).any() else 0
         first = int(np.flatnonzero(jumped)[0])
         seconds = (int(index[first]) - span[1]) * self.settings.sample_period

@@ -27,18 +27,28 @@ ENSEMBLE_BLOCK: Final = 4096
 
 
 class TruthStore:
-    """Truth of one key sorted by time index, with the index of the latest change at each sample."""
+    """Truth of one key sorted by time index, with the index of the latest change at each sample.
 
-    def __init__(self) -> None:
+    Parameters
+    ----------
+    width : int
+        Components per sample: 1 (the rate about z of a single-axis gyro) or 3 (the x, y, z of a triad).
+        A sample is a change when any component moved by more than the tolerance: a triad's input is one
+        rotation rate vector, and with cross-axis coupling a step about x disturbs y and z too.
+    """
+
+    def __init__(self, width: int = 1) -> None:
         self.index = np.zeros(0, np.int64)
-        self.value = np.zeros(0, np.float64)
+        self.value = np.zeros((0, width), np.float64)
         self.changed_at = np.zeros(0, np.int64)
         # State just before the oldest retained sample, so that pruning never forgets a change.
-        self._base: tuple[float, int] | None = None
+        self._base: tuple[FloatArray, int] | None = None
 
     def add(self, index: IntArray, value: FloatArray, tolerance: float) -> None:
+        """Add samples: ``index`` (M,) time indices, ``value`` (M, width) components [rad/s]."""
         if index.size == 0:
             return
+        value = value.reshape(index.size, self.value.shape[1])
         if self.index.size == 0 or (index[0] > self.index[-1] and bool(np.all(np.diff(index) > 0))):
             self.index = np.concatenate((self.index, index))
             self.value = np.concatenate((self.value, value))
@@ -53,16 +63,18 @@ class TruthStore:
 
     def _recompute(self, tolerance: float) -> None:
         previous_value = self.value[0] if self._base is None else self._base[0]
-        previous = np.concatenate(([previous_value], self.value[:-1]))
-        marks = np.where(np.abs(self.value - previous) > tolerance, self.index, np.iinfo(np.int64).min)
+        previous = np.concatenate((previous_value[None, :], self.value[:-1]))
+        moved = np.abs(self.value - previous).max(axis=1) > tolerance
+        marks = np.where(moved, self.index, np.iinfo(np.int64).min)
         # Nothing is known before the first truth sample ever seen: it starts a constant stretch.
         marks[0] = max(int(marks[0]), int(self.index[0]) if self._base is None else self._base[1])
         self.changed_at = np.maximum.accumulate(marks)
 
     def lookup(self, index: IntArray) -> tuple[BoolArray, FloatArray, IntArray]:
-        """(found, truth, index of the latest truth change at or before it) for each time index."""
+        """(found, truth (M, width), index of the latest truth change at or before it) for each time index."""
+        width = self.value.shape[1]
         if self.index.size == 0:
-            return np.zeros(index.size, bool), np.zeros(index.size), np.zeros(index.size, np.int64)
+            return np.zeros(index.size, bool), np.zeros((index.size, width)), np.zeros(index.size, np.int64)
         slot = np.minimum(np.searchsorted(self.index, index), self.index.size - 1)
         found = self.index[slot] == index
         return found, self.value[slot], self.changed_at[slot]
@@ -74,7 +86,7 @@ class TruthStore:
     def prune_before(self, index: int) -> None:
         cut = int(np.searchsorted(self.index, index))
         if cut > 0:
-            self._base = (float(self.value[cut - 1]), int(self.changed_at[cut - 1]))
+            self._base = (self.value[cut - 1].copy(), int(self.changed_at[cut - 1]))
             self.index, self.value, self.changed_at = self.index[cut:], self.value[cut:], self.changed_at[cut:]
 
 

@@ -58,6 +58,12 @@ def summary_markdown(summary: Mapping[str, Any], title: str = "Monte Carlo stati
             else ""
         )
         + f". Intervals at {confidence:.0%} (Student t for means, chi-square for standard deviations)."
+        + (
+            " Triads (axes x, y, z): every statistic is per axis, one channel per rate stream and axis; the "
+            "loss counters are per message (one message carries all three axes)."
+            if settings.get("axes") == "xyz"
+            else ""
+        )
     )
     segments = summary.get("segments") or []
     if len(segments) > 1:
@@ -133,7 +139,7 @@ def summary_markdown(summary: Mapping[str, Any], title: str = "Monte Carlo stati
         "the JSON summary."
     )
     for channel, data in summary["channels"].items():
-        name = {"data": "imu/data (demodulated, calibrated)", "raw": "imu/data_raw (raw)"}.get(channel, channel)
+        name = _channel_title(channel)
         lines += ["", f"## Channel {channel}: {name}", ""]
         across = data["across_instances"]
         rows = []
@@ -233,6 +239,13 @@ def summary_markdown(summary: Mapping[str, Any], title: str = "Monte Carlo stati
     if metadata:
         lines += ["", "## Metadata", "", f"{len(metadata)} records (true parameters per instance) in the JSON summary."]
     return "\n".join(lines) + "\n"
+
+
+def _channel_title(channel: str) -> str:
+    """``data`` → imu/data …; a triad's ``data/x`` → the x axis of imu/data."""
+    stream, _, axis = channel.partition("/")
+    title = {"data": "imu/data (demodulated, calibrated)", "raw": "imu/data_raw (raw)"}.get(stream, stream)
+    return f"{axis} axis of {title}" if axis else title
 
 
 def _n(value: Any) -> str:
