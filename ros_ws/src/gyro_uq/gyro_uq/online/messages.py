@@ -9,6 +9,10 @@ standard deviation of fewer than two samples, a scale factor under a constant in
 Topics (relative to the UQ node, ``~`` = ``/gyro_uq`` by default; ``<channel>`` is ``data`` for
 ``imu/data`` and ``raw`` for ``imu/data_raw``):
 
+Triads (``axes`` xyz, :mod:`gyro_uq.stats.axes`): every table is per axis, ``<channel>`` is then
+``data/x``, ``data/y``, ``data/z``, ``raw/x``, … (e.g. ``~/data/y/instances``) with the same layout; the
+rows of ``~/data/x/…`` are the statistics of the x component's error ω̂_x − Ω_x.
+
 ``~/<channel>/ensemble`` — rows = time indices newly final since the previous message (each time index
     is sent once), columns :data:`ENSEMBLE_FIELDS`: statistics across instances at each sample time.
 ``~/<channel>/instances`` — rows = instances (all, current values), columns :data:`INSTANCE_FIELDS`: loss
@@ -177,9 +181,10 @@ def status_values(accumulator: UqAccumulator, rates: Mapping[str, float] | None 
     instances) (and matched, unmatched, ensemble_expired for data/raw); ``<stream>.lost`` (missing +
     missing_start + missing_end + silent); ``<stream>.rate`` [msg/s]
     if ``rates`` is given; ``<channel>.<quantity>.mean`` / ``.std`` across instances of the per-instance
-    error_mean, error_std, bias, scale_factor [rad/s, 1]; ``time_origin_ns``; ``pending``.
+    error_mean, error_std, bias, scale_factor [rad/s, 1] (a triad's channel ``data/x`` as ``data.x``, e.g.
+    ``data.x.bias.mean``); ``axes`` (z or xyz); ``time_origin_ns``; ``pending``.
     """
-    values: dict[str, Any] = {"instances": len(accumulator.instances)}
+    values: dict[str, Any] = {"instances": len(accumulator.instances), "axes": accumulator.settings.axes}
     for stream, counters in accumulator.loss_totals().items():
         for key, count in counters.items():
             values[f"{stream}.{key}"] = count
@@ -189,9 +194,10 @@ def status_values(accumulator: UqAccumulator, rates: Mapping[str, float] | None 
     for stream, rate in (rates or {}).items():
         values[f"{stream}.rate"] = float(rate)
     for channel in accumulator.channels_with_data():
+        key = channel.replace("/", ".")
         for name, entry in accumulator.across_instances(channel).items():
-            values[f"{channel}.{name}.mean"] = entry["mean"] if entry["mean"] is not None else float("nan")
-            values[f"{channel}.{name}.std"] = entry["std"] if entry["std"] is not None else float("nan")
+            values[f"{key}.{name}.mean"] = entry["mean"] if entry["mean"] is not None else float("nan")
+            values[f"{key}.{name}.std"] = entry["std"] if entry["std"] is not None else float("nan")
     values["time_origin_ns"] = accumulator.origin_ns if accumulator.origin_ns is not None else "unknown"
     values["pending"] = accumulator.pending_count()
     return {k: _text(v) for k, v in values.items()}
@@ -209,9 +215,12 @@ def uq_status(
     final: bool = False,
     liveness: LivenessReport | None = None,
     segment: tuple[int, str] | None = None,
+    notes: Sequence[str] = (),
 ) -> DiagnosticStatus:
     """The UQ node's DiagnosticStatus: WARN as soon as any sample is lost, duplicated, unmatched or late, when
     nothing was received, or a stream is silent (stale); ERROR when a stream is dead.
+
+    ``notes``: further problems (e.g. instances announcing other axes than the node's); each makes it WARN.
 
     Late samples are not lost (they are in the final statistics), but the ensemble rows already published
     for their times lack them, hence the warning.
@@ -254,6 +263,9 @@ def uq_status(
         if never and accumulator.received_total():
             level = max(level, DiagnosticStatus.WARN)
             problems.append(f"never received: {_names(never)}")
+    if notes:
+        level = max(level, DiagnosticStatus.WARN)
+        problems.extend(notes)
     message = "; ".join(problems) if problems else f"{len(accumulator.instances)} instances, no loss"
     if segment is not None and segment[0] > 0:
         message += f" (run segment {segment[0]}: {segment[1]})"

@@ -12,6 +12,12 @@ the CDR bytes by :mod:`gyro_uq.bag.cdr`), per instance namespace ``<ns>`` (see :
   with ``truth_mode`` shared, the default: one emulator feeds all its instances the same input);
 - ``<ns>/true_parameters`` (diagnostic_msgs/DiagnosticStatus, transient local): kept as metadata.
 
+With ``axes:=xyz`` (triads, as the emulator's parameter of that name) each Imu message carries x, y and z
+and the truth the full rate vector; all three components are read and every statistic is per axis: the
+tables go out on ``~/<stream>/<axis>/…`` (``~/data/x/instances``, …) and the summary's channels are
+``data/x`` … ``raw/z`` (:mod:`gyro_uq.stats.axes`). An instance whose ``true_parameters`` announce other
+``axes`` than the node's is reported (log and WARN status): its statistics would be of the wrong components.
+
 Published (documented in :mod:`gyro_uq.online.messages`): ``~/<channel>/ensemble``,
 ``~/<channel>/instances``, ``~/<channel>/convergence/time_points``, ``~/<channel>/convergence/paths``
 (std_msgs/Float64MultiArray, every ``publish_period``) and a status on ``/diagnostics``. At shutdown
@@ -74,7 +80,7 @@ from std_msgs.msg import Float64MultiArray
 
 from gyro_sim.naming import instance_index, join_topic
 from gyro_sim.shutdown import shutdown, spin_until_stopped, stop_on_signals
-from gyro_uq.bag.cdr import extract_stamped_z
+from gyro_uq.bag.cdr import Kind, extract_stamped_vector, extract_stamped_z
 from gyro_uq.bag.errors import BagError
 from gyro_uq.bag.metadata_records import RUN_RECORD, parameter_records
 from gyro_uq.bag.qos import QosProfile
@@ -90,6 +96,7 @@ from gyro_uq.online.messages import (
     uq_status,
 )
 from gyro_uq.stats.accumulator import CHANNELS, SHARED, UqAccumulator
+from gyro_uq.stats.axes import channel_names
 from gyro_uq.stats.liveness import DEAD, NEVER, STALE, Liveness, LivenessReport
 from gyro_uq.stats.segments import SegmentedRun
 from gyro_uq.stats.summary import summary_markdown
@@ -150,6 +157,7 @@ class UqNode(Node):
         self._namespaces: dict[str, int] = {}
         self._instance_subscriptions: dict[str, Any] = {}
         self._truth_subscribed = False
+        self._axes_mismatch: dict[str, str] = {}  # instance namespace -> the axes it announced
         self.writer: BagWriter | None = None
         if config.record_path:
             self.writer = BagWriter(
@@ -185,7 +193,7 @@ class UqNode(Node):
         )
         publish_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE)
         self._stat_publishers: dict[str, Any] = {}
-        for channel in (c for c in ("data", "raw") if c in self._streams):
+        for channel in channel_names(config.axes, [c for c in CHANNELS if c in self._streams]):
             for table in ("ensemble", "instances", "convergence/time_points", "convergence/paths"):
                 name = f"~/{channel}/{table}"
                 publisher = self.create_publisher(Float64MultiArray, name, publish_qos)
@@ -204,8 +212,8 @@ class UqNode(Node):
         mode = "discovering instances" if fixed is None else f"{len(fixed)} instances"
         self.get_logger().info(
             f"Monte Carlo statistics of {mode} at {config.output_rate:g} Hz, channels "
-            f"{', '.join(c for c in ('data', 'raw') if c in self._streams)}, truth {config.truth_mode}"
-            + (f", recording to {config.record_path}" if config.record_path else "")
+            f"{', '.join(c for c in ('data', 'raw') if c in self._streams)}, truth {config.truth_mode}, "
+            f"axes {config.axes}" + (f", recording to {config.record_path}" if config.record_path else "")
         )
 
     # ------------------------------------------------------------------------------------------ topics
@@ -300,6 +308,7 @@ class UqNode(Node):
             status = deserialize_message(data, DiagnosticStatus)
             values = key_values_to_dict(status.values)
             name = namespace or status.name or f"instance_{instance}"
+            self._check_axes(name, values.get("axes"))
             record = f"true_parameters/{name}"
             if record in self.accumulator.metadata and self._silent(instance):
                 # Announced again after its samples had stopped: a new emulator process (a restart). The
@@ -323,6 +332,27 @@ class UqNode(Node):
                     self.writer.add_metadata(record, content)
 
         return on_parameters
+
+    def _check_axes(self, name: str, announced: str | None) -> None:
+        """Report an instance whose emulator announces other axes than this node reads (once per instance)."""
+        if announced is None or announced == self.config.axes:
+            self._axes_mismatch.pop(name, None)
+            return
+        if name not in self._axes_mismatch:
+            self.get_logger().warning(
+                f"{name} announces axes={announced!r} in its true_parameters but this node has "
+                f"axes={self.config.axes!r}: its statistics are of the wrong components; set axes:={announced}"
+            )
+        self._axes_mismatch[name] = announced
+
+    def axes_problems(self) -> list[str]:
+        """Status text for instances whose announced axes differ from the node's (empty if none)."""
+        if not self._axes_mismatch:
+            return []
+        names = sorted(self._axes_mismatch)
+        shown = ", ".join(f"{n} ({self._axes_mismatch[n]})" for n in names[:5])
+        more = f" and {len(names) - 5} more" if len(names) > 5 else ""
+        return [f"axes mismatch: node has axes={self.config.axes}, instances announce other axes: {shown}{more}"]
 
     def _silent(self, instance: int) -> bool:
         """True if every rate stream of ``instance`` has been silent for at least ``stale_timeout``."""
@@ -370,7 +400,10 @@ class UqNode(Node):
             if not parts:
                 continue
             self._received[stream] += len(parts)
-            stamps, values = extract_stamped_z(parts, "vector3_stamped" if stream == "truth" else "imu")
+            kind: Kind = "vector3_stamped" if stream == "truth" else "imu"
+            # A triad's message carries (x, y, z); a single-axis gyro's only z is read.
+            extract = extract_stamped_z if self.config.axes == "z" else extract_stamped_vector
+            stamps, values = extract(parts, kind)
             segment = self.run.index
             self.run.add(stream, np.repeat(np.asarray(keys, np.int64), counts), stamps, values)
             if self.run.index != segment:
@@ -403,6 +436,7 @@ class UqNode(Node):
             final,
             liveness=report,
             segment=(self.run.index, self.run.reason),
+            notes=self.axes_problems(),
         )
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
