@@ -26,6 +26,13 @@ fed from the bag; when the bag holds the node's own final summary, the two are c
   instability (floor σ_min/0.664) read off by :func:`gyro_uq.stats.allan.noise_terms`; the curve of the first
   instance is also computed with ``allantools.oadev`` and the largest relative difference reported.
 
+Triads (``--axes xyz``, or found in the bag: :meth:`~gyro_uq.analysis.bag_data.GyroBag.axes`): every
+statistic is per axis (channels ``data/x`` … ``raw/z``), the Allan deviation is computed per axis (the x, y
+and z components' records; ``allan_axes`` in ``analysis.json``), and the per-axis plots carry the axis in
+their name: ``rates_x.png``, ``ensemble_x.png``, ``convergence_time_points_x.png``,
+``convergence_paths_x.png``, ``allan_x.png``, … (``bias_scale_factor.png`` has one row per channel).
+The carrier re-run stays single-axis (z).
+
 Output: ``analysis.md`` (the report), ``analysis.json`` (all numbers), the PNGs. Exit code 0, or 2 with a
 one-line error for a missing/unreadable bag.
 """
@@ -49,6 +56,7 @@ from gyro_uq.analysis.bag_data import GyroBag, Series, load_gyro_bag, offline_ac
 from gyro_uq.bag.errors import BagError
 from gyro_uq.stats.accumulator import UqAccumulator, json_safe
 from gyro_uq.stats.allan import noise_terms
+from gyro_uq.stats.axes import AXES_CHOICES, channel_axis, channel_stream
 from gyro_uq.stats.summary import format_number, markdown_table, summary_markdown
 
 __all__ = ["AnalysisResult", "allan_of_instances", "analyze", "compare_summaries", "main", "time_response"]
@@ -70,6 +78,9 @@ class AnalysisResult:
     comparison: dict[str, Any] = field(default_factory=dict)
     allan: dict[str, Any] = field(default_factory=dict)
     time_response: dict[str, Any] = field(default_factory=dict)
+    allan_axes: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """Per axis (x, y, z for a triad; z alone otherwise) the Allan result of the data channel; ``allan``
+    is the z axis'."""
 
 
 # ---------------------------------------------------------------------------------------------- pieces
@@ -127,15 +138,20 @@ def _max_diff(a: Sequence[Any], b: Sequence[Any]) -> float:
     return worst
 
 
-def _steady_stretch(acc: UqAccumulator, data: Series, truth: Series | None) -> tuple[NDArray[np.int64], FloatArray]:
-    """The longest run of consecutive steady time indices of one instance (constant truth), and its rates."""
+def _steady_stretch(
+    acc: UqAccumulator, data: Series, truth: Series | None, axis: str = "z"
+) -> tuple[NDArray[np.int64], FloatArray]:
+    """The longest run of consecutive steady time indices of one instance (constant truth), and its rates
+    about ``axis``. A triad's truth is constant when none of its components changes (as in the accumulator)."""
     s = data.sorted()
     index = (s.stamps_ns + acc.settings.sample_period_ns // 2) // acc.settings.sample_period_ns
     changed = None
     if truth is not None:
         t = truth.sorted()
         t_index = (t.stamps_ns + acc.settings.sample_period_ns // 2) // acc.settings.sample_period_ns
-        change = np.concatenate(([True], np.abs(np.diff(t.values)) > acc.settings.truth_tolerance))
+        rows = t.rows(acc.settings.axes).reshape(t_index.size, -1)
+        moved = np.abs(np.diff(rows, axis=0)).max(axis=1, initial=0.0) > acc.settings.truth_tolerance
+        change = np.concatenate(([True], moved))
         last = np.maximum.accumulate(np.where(change, t_index, np.iinfo(np.int64).min))
         slot = np.clip(np.searchsorted(t_index, index, side="right") - 1, 0, t_index.size - 1)
         changed = last[slot]
@@ -154,22 +170,27 @@ def _steady_stretch(acc: UqAccumulator, data: Series, truth: Series | None) -> t
         bounds = [a, *(a + g for g in gaps.tolist()), b]
         pieces += list(itertools.pairwise(bounds))
     a, b = max(pieces, key=lambda p: p[1] - p[0])
-    return index[a:b], s.values[a:b]
+    return index[a:b], s.component(axis)[a:b]
 
 
 def allan_of_instances(acc: UqAccumulator, bag: GyroBag, channel: str = "data") -> dict[str, Any]:
-    """Allan deviation and IEEE 952 noise terms of each instance's steady, constant-input rate record."""
+    """Allan deviation and IEEE 952 noise terms of each instance's steady, constant-input rate record.
+
+    ``channel`` is a rate stream (``data``, ``raw``) or, for a triad, one axis of it (``data/x``): the
+    record is then that component of the rate vector.
+    """
+    stream, axis = channel_stream(channel), channel_axis(channel)
     fs = 1e9 / acc.settings.sample_period_ns
     truth = next((s for (stream, _), s in sorted(bag.series.items()) if stream == "truth"), None)
     per_instance: dict[int, Any] = {}
     taus = None
     curves = []
     records: dict[int, FloatArray] = {}
-    for (stream, instance), series in sorted(bag.series.items()):
-        if stream != channel:
+    for (name, instance), series in sorted(bag.series.items()):
+        if name != stream:
             continue
         own_truth = bag.series.get(("truth", instance), truth)
-        _, rate = _steady_stretch(acc, series, own_truth)
+        _, rate = _steady_stretch(acc, series, own_truth, axis)
         if rate.size < MIN_ALLAN_SAMPLES:
             continue
         terms = noise_terms(rate, fs)
@@ -189,7 +210,7 @@ def allan_of_instances(acc: UqAccumulator, bag: GyroBag, channel: str = "data") 
             "bias_instability_at_boundary": terms.bias_fit.at_boundary,
             "rate_random_walk": terms.rate_random_walk,
         }
-    result: dict[str, Any] = {"channel": channel, "sample_rate": fs, "instances": per_instance}
+    result: dict[str, Any] = {"channel": channel, "axis": axis, "sample_rate": fs, "instances": per_instance}
     if taus is not None and curves:
         result["taus"] = taus
         result["curves"] = np.asarray(curves)
@@ -289,6 +310,7 @@ def analyze(
     instance: int | None = None,
     time_response_s: float = 0.1,
     plots: bool = True,
+    axes: str | None = None,
 ) -> AnalysisResult:
     """Read a bag, recompute the statistics, write the plots, ``analysis.md`` and ``analysis.json``.
 
@@ -304,6 +326,8 @@ def analyze(
         Length of the carrier-resolution re-run [s].
     plots : bool
         Write the PNGs (False: numbers only, faster).
+    axes : {"z", "xyz"}, optional
+        Single-axis or triad statistics; default: what the bag says (:meth:`GyroBag.axes`).
 
     Raises
     ------
@@ -315,12 +339,14 @@ def analyze(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     bag = load_gyro_bag(bag_path)
-    acc = offline_accumulator(bag)
+    acc = offline_accumulator(bag, axes=axes)
     offline = acc.summary(include_state=False)
     online = bag.online_summary()
     comparison = compare_summaries(online, offline) if online is not None else {}
     reference = instance if instance is not None else (bag.instances[0] if bag.instances else 0)
-    allan = allan_of_instances(acc, bag)
+    triad = acc.settings.axes == "xyz"
+    allan_axes = {a: allan_of_instances(acc, bag, f"data/{a}" if triad else "data") for a in acc.settings.axes}
+    allan = allan_axes["z"]
     response = time_response(bag, reference, time_response_s)
     result = AnalysisResult(
         out,
@@ -330,9 +356,10 @@ def analyze(
         online=online,
         comparison=comparison,
         allan=allan,
+        allan_axes=allan_axes,
     )
     if plots:
-        result.plots = _write_plots(figures, bag, acc, offline, allan, response, reference, out)
+        result.plots = _write_plots(figures, bag, acc, offline, allan_axes, response, reference, out)
     if response is not None:
         result.time_response = {k: response[k] for k in ("decimation", "step_s", "model", "instance", "parameters")}
     data = {
@@ -343,11 +370,16 @@ def analyze(
         "offline_summary": offline,
         "online_vs_offline": comparison,
         "allan": {k: v for k, v in allan.items() if k not in ("taus", "curves")},
+        **(
+            {"allan_axes": allan_axes}  # every axis with its curves (taus, one row per instance)
+            if triad
+            else {}
+        ),
         "time_response": result.time_response,
         "plots": {k: str(v) for k, v in result.plots.items()},
     }
     result.data_json.write_text(json.dumps(json_safe(data), indent=1, allow_nan=False) + "\n")
-    result.report.write_text(_report(bag, offline, online, comparison, allan, result, reference, time_response_s))
+    result.report.write_text(_report(bag, offline, online, comparison, allan_axes, result, reference, time_response_s))
     return result
 
 
@@ -356,7 +388,7 @@ def _write_plots(
     bag: GyroBag,
     acc: UqAccumulator,
     offline: Mapping[str, Any],
-    allan: Mapping[str, Any],
+    allan_axes: Mapping[str, Mapping[str, Any]],
     response: Mapping[str, Any] | None,
     reference: int,
     out: Path,
@@ -372,66 +404,94 @@ def _write_plots(
             f"physics core re-run offline: true parameters from the bag, recorded true rate held per sample, "
             f"step {response['step_s'] * 1e6:.2f} µs",
         )
-    data = bag.series.get(("data", reference))
-    truth = bag.series.get(("truth", reference)) or next(
-        (s for (stream, _), s in sorted(bag.series.items()) if stream == "truth"), None
-    )
-    if data is not None and truth is not None:
-        d = data.sorted()
-        t = truth.sorted()
-        raw = bag.series.get(("raw", reference))
-        time_d = acc.time_of((d.stamps_ns + acc.settings.sample_period_ns // 2) // acc.settings.sample_period_ns)
-        true_on_d = np.interp(d.stamps_ns.astype(np.float64), t.stamps_ns.astype(np.float64), t.values)
-        raw_on_d = None
-        if raw is not None:
-            r = raw.sorted()
-            raw_on_d = np.interp(d.stamps_ns.astype(np.float64), r.stamps_ns.astype(np.float64), r.values)
-        plots["rates"] = figures.plot_rates(
-            time_d,
-            raw_on_d,
-            d.values,
-            true_on_d,
-            out / "rates.png",
-            f"instance {reference}: raw vs demodulated vs true rate",
+    triad = acc.settings.axes == "xyz"
+    for axis in acc.settings.axes:
+        # A single-axis run keeps the plain names (rates.png, …); a triad's plots carry the axis.
+        suffix = f"_{axis}" if triad else ""
+        plots.update(
+            _axis_plots(figures, bag, acc, offline, allan_axes[axis], reference, out, axis if triad else None, suffix)
         )
-        truth_curve = (
-            acc.time_of((t.stamps_ns + acc.settings.sample_period_ns // 2) // acc.settings.sample_period_ns),
-            t.values,
-        )
-    else:
-        truth_curve = None
+    # The Allan plots last, after the histograms (the report lists the plots in this order).
+    allan_plots = {name: plots.pop(name) for name in [n for n in plots if n.startswith("allan")]}
     channels = offline["channels"]
-    if "data" in channels:
-        plots["ensemble"] = figures.plot_ensemble(
-            channels["data"]["ensemble"],
-            truth_curve,
-            out / "ensemble.png",
-            f"ensemble over {len(bag.instances)} instances (imu/data)",
-        )
-        plots["convergence_time_points"] = figures.plot_convergence_time_points(
-            channels["data"]["temporal_convergence"],
-            out / "convergence_time_points.png",
-            "convergence with the number of time points (steady window, imu/data)",
-        )
-        if channels["data"]["path_convergence"]["n_paths"]:
-            plots["convergence_paths"] = figures.plot_convergence_paths(
-                channels["data"]["path_convergence"],
-                out / "convergence_paths.png",
-                "convergence with the number of sample paths (temporal means, imu/data)",
-            )
     if channels:
         plots["bias_scale_factor"] = figures.plot_bias_scale_factor(
             {c: channels[c]["instances"] for c in channels},
             out / "bias_scale_factor.png",
             "per-instance bias and scale factor against truth",
         )
+    plots.update(allan_plots)
+    return plots
+
+
+def _axis_plots(
+    figures: Any,
+    bag: GyroBag,
+    acc: UqAccumulator,
+    offline: Mapping[str, Any],
+    allan: Mapping[str, Any],
+    reference: int,
+    out: Path,
+    axis: str | None,
+    suffix: str,
+) -> dict[str, Path]:
+    """The plots of one axis (``axis`` None: a single-axis run, z, with the plain channel names)."""
+    plots: dict[str, Path] = {}
+    component = axis or "z"
+    about = f", {axis} axis" if axis else ""
+    channel = f"data/{axis}" if axis else "data"
+    data = bag.series.get(("data", reference))
+    truth = bag.series.get(("truth", reference)) or next(
+        (s for (stream, _), s in sorted(bag.series.items()) if stream == "truth"), None
+    )
+    truth_curve = None
+    if data is not None and truth is not None:
+        d = data.sorted()
+        t = truth.sorted()
+        raw = bag.series.get(("raw", reference))
+        period = acc.settings.sample_period_ns
+        stamps_d = d.stamps_ns.astype(np.float64)
+        time_d = acc.time_of((d.stamps_ns + period // 2) // period)
+        true_on_d = np.interp(stamps_d, t.stamps_ns.astype(np.float64), t.component(component))
+        raw_on_d = None
+        if raw is not None:
+            r = raw.sorted()
+            raw_on_d = np.interp(stamps_d, r.stamps_ns.astype(np.float64), r.component(component))
+        plots[f"rates{suffix}"] = figures.plot_rates(
+            time_d,
+            raw_on_d,
+            d.component(component),
+            true_on_d,
+            out / f"rates{suffix}.png",
+            f"instance {reference}: raw vs demodulated vs true rate{about}",
+        )
+        truth_curve = (acc.time_of((t.stamps_ns + period // 2) // period), t.component(component))
+    channels = offline["channels"]
+    if channel in channels:
+        plots[f"ensemble{suffix}"] = figures.plot_ensemble(
+            channels[channel]["ensemble"],
+            truth_curve,
+            out / f"ensemble{suffix}.png",
+            f"ensemble over {len(bag.instances)} instances (imu/data{about})",
+        )
+        plots[f"convergence_time_points{suffix}"] = figures.plot_convergence_time_points(
+            channels[channel]["temporal_convergence"],
+            out / f"convergence_time_points{suffix}.png",
+            f"convergence with the number of time points (steady window, imu/data{about})",
+        )
+        if channels[channel]["path_convergence"]["n_paths"]:
+            plots[f"convergence_paths{suffix}"] = figures.plot_convergence_paths(
+                channels[channel]["path_convergence"],
+                out / f"convergence_paths{suffix}.png",
+                f"convergence with the number of sample paths (temporal means, imu/data{about})",
+            )
     if "taus" in allan:
         ref = allan["instances"].get(allan.get("reference_instance"), {})
-        plots["allan"] = figures.plot_allan(
+        plots[f"allan{suffix}"] = figures.plot_allan(
             np.asarray(allan["taus"]),
             np.asarray(allan["curves"]),
-            out / "allan.png",
-            f"overlapping Allan deviation of the demodulated rate, {len(allan['instances'])} instances",
+            out / f"allan{suffix}.png",
+            f"overlapping Allan deviation of the demodulated rate{about}, {len(allan['instances'])} instances",
             arw=allan.get("angle_random_walk.mean"),
             bias_instability=(allan.get("bias_instability.mean", math.nan), ref.get("bias_instability_tau", math.nan)),
         )
@@ -449,12 +509,61 @@ _CAPTIONS = {
 }
 
 
+def _caption(name: str) -> str:
+    """The caption of a plot; a triad's ``rates_x`` is that of ``rates``, for the x axis."""
+    if name in _CAPTIONS:
+        return _CAPTIONS[name]
+    base, _, axis = name.rpartition("_")
+    return f"{_CAPTIONS[base]} ({axis} axis)" if base in _CAPTIONS and axis in "xyz" else name
+
+
+def _allan_section(allan: Mapping[str, Any], component: str) -> list[str]:
+    """Report lines on one channel's Allan deviation (``component``: "" or "the x component of ")."""
+    if not allan.get("instances"):
+        return ["No steady, constant-input record long enough for an Allan deviation."]
+    rows = []
+    for index, v in sorted(allan["instances"].items())[:50]:
+        rows.append(
+            [
+                index,
+                v["samples"],
+                v["angle_random_walk"],
+                v["angle_random_walk_deg_per_sqrt_hour"],
+                v["bias_instability"],
+                v["bias_instability_deg_per_hour"],
+                v["bias_instability_tau"],
+                "upper bound" if v["bias_instability_at_boundary"] else "floor",
+            ]
+        )
+    check = allan.get("allantools_max_relative_difference")
+    return [
+        f"Overlapping Allan deviation (IEEE 952) of {component}the demodulated rate over each instance's longest "
+        f"steady, constant-input record at {allan['sample_rate']:g} Hz. Angle random walk N: the −1/2 slope line "
+        f"read at τ = 1 s. Bias instability B: floor σ_min/0.664 among the τ with enough degrees of freedom; "
+        f"'upper bound' means the curve was still falling at the longest usable τ (the record is too short, "
+        f"or the noise has no flicker floor), so B is at most that value. Mean over instances: "
+        f"N = {format_number(allan.get('angle_random_walk.mean'))} rad/√s, "
+        f"B ≤ {format_number(allan.get('bias_instability.mean'))} rad/s."
+        + (
+            f" The curve of instance {allan['reference_instance']} matches `allantools.oadev` to a relative "
+            f"{format_number(check, 2)}."
+            if check is not None
+            else ""
+        ),
+        "",
+        markdown_table(
+            ["instance", "samples", "ARW [rad/√s]", "ARW [°/√h]", "B [rad/s]", "B [°/h]", "τ of B [s]", "B is"],
+            rows,
+        ),
+    ]
+
+
 def _report(
     bag: GyroBag,
     offline: Mapping[str, Any],
     online: Mapping[str, Any] | None,
     comparison: Mapping[str, Any],
-    allan: Mapping[str, Any],
+    allan_axes: Mapping[str, Mapping[str, Any]],
     result: AnalysisResult,
     reference: int,
     time_response_s: float,
@@ -471,7 +580,7 @@ def _report(
     )
     lines += ["", "## Plots", ""]
     for name, path in result.plots.items():
-        lines.append(f"- [`{path.name}`]({path.name}): {_CAPTIONS.get(name, name)}")
+        lines.append(f"- [`{path.name}`]({path.name}): {_caption(name)}")
     lines += ["", "## Online (UQ node) vs recomputed from the bag", ""]
     if online is None:
         lines.append("The bag holds no final summary of the UQ node (record `gyro_uq/summary`): nothing to compare.")
@@ -495,44 +604,11 @@ def _report(
             markdown_table(["channel", "instances", "sample times", "only on one side", "largest difference"], rows),
         ]
     lines += ["", "## Allan deviation", ""]
-    if allan.get("instances"):
-        rows = []
-        for index, v in sorted(allan["instances"].items())[:50]:
-            rows.append(
-                [
-                    index,
-                    v["samples"],
-                    v["angle_random_walk"],
-                    v["angle_random_walk_deg_per_sqrt_hour"],
-                    v["bias_instability"],
-                    v["bias_instability_deg_per_hour"],
-                    v["bias_instability_tau"],
-                    "upper bound" if v["bias_instability_at_boundary"] else "floor",
-                ]
-            )
-        check = allan.get("allantools_max_relative_difference")
-        lines += [
-            f"Overlapping Allan deviation (IEEE 952) of the demodulated rate over each instance's longest steady, "
-            f"constant-input record at {allan['sample_rate']:g} Hz. Angle random walk N: the −1/2 slope line read "
-            f"at τ = 1 s. Bias instability B: floor σ_min/0.664 among the τ with enough degrees of freedom; "
-            f"'upper bound' means the curve was still falling at the longest usable τ (the record is too short, "
-            f"or the noise has no flicker floor), so B is at most that value. Mean over instances: "
-            f"N = {format_number(allan.get('angle_random_walk.mean'))} rad/√s, "
-            f"B ≤ {format_number(allan.get('bias_instability.mean'))} rad/s."
-            + (
-                f" The curve of instance {allan['reference_instance']} matches `allantools.oadev` to a relative "
-                f"{format_number(check, 2)}."
-                if check is not None
-                else ""
-            ),
-            "",
-            markdown_table(
-                ["instance", "samples", "ARW [rad/√s]", "ARW [°/√h]", "B [rad/s]", "B [°/h]", "τ of B [s]", "B is"],
-                rows,
-            ),
-        ]
-    else:
-        lines.append("No steady, constant-input record long enough for an Allan deviation.")
+    triad = len(allan_axes) > 1
+    for axis, allan in allan_axes.items():
+        if triad:
+            lines += [f"### {axis} axis", ""] if axis == "x" else ["", f"### {axis} axis", ""]
+        lines += _allan_section(allan, f"the {axis} component of " if triad else "")
     lines += ["", "## Drive and sense time response", ""]
     if result.time_response:
         tr = result.time_response
@@ -567,6 +643,11 @@ def _parser() -> argparse.ArgumentParser:
         help="length of the carrier-resolution re-run in s (%(default)s)",
     )
     parser.add_argument("--no-plots", action="store_true", help="numbers and report only")
+    parser.add_argument(
+        "--axes",
+        choices=AXES_CHOICES,
+        help="z: single-axis gyros; xyz: triads, statistics and Allan deviation per axis (default: from the bag)",
+    )
     return parser
 
 
@@ -581,7 +662,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = args.out if args.out is not None else args.bag.with_name(args.bag.stem + "_analysis")
     try:
         result = analyze(
-            args.bag, out, instance=args.instance, time_response_s=args.time_response, plots=not args.no_plots
+            args.bag,
+            out,
+            instance=args.instance,
+            time_response_s=args.time_response,
+            plots=not args.no_plots,
+            axes=args.axes,
         )
     except (BagError, ValueError) as error:
         parser.error(str(error))

@@ -6,6 +6,11 @@ analysis (:mod:`gyro_uq.analysis.analyze`) and the tests. Topics are recognised 
 ``<ns>`` (empty for a single instance); the UQ node's statistics topics and metadata records
 (``gyro_uq/settings``, ``gyro_uq/summary``, ``gyro_sim/run``, ``gyro_sim/true_parameters/<ns>``) are read
 when present.
+
+Every message's full vector (x, y, z) is decoded; ``Series.values`` is the z component (a single-axis
+gyro's rate), ``Series.vectors`` all three (a triad's). Whether the bag holds triads
+(:meth:`GyroBag.axes`) is read from the UQ node's settings record, else from the emulator's
+``true_parameters`` value ``axes``, else it is single-axis z.
 """
 
 from __future__ import annotations
@@ -15,16 +20,17 @@ import os
 import re
 from collections import defaultdict
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Final
 
 import numpy as np
 from numpy.typing import NDArray
 
 from gyro_sim.naming import IMU_DATA, IMU_DATA_RAW, TRUTH_RATE, instance_index
-from gyro_uq.bag.cdr import extract_stamped_z
+from gyro_uq.bag.cdr import AXES, extract_stamped_vector
 from gyro_uq.bag.reader import BagReader
 from gyro_uq.stats.accumulator import SHARED, UqAccumulator, UqSettings
+from gyro_uq.stats.axes import check_axes
 
 __all__ = ["GyroBag", "Series", "load_gyro_bag", "offline_accumulator"]
 
@@ -44,16 +50,42 @@ class Series:
         Rate about z [rad/s].
     log_time_ns : ndarray of int64
         Receive time recorded in the bag [ns].
+    vectors : ndarray of float64, shape (M, 3), or None
+        The whole vector (x, y, z) [rad/s] (a triad's rates; for a single-axis gyro x and y are 0).
     """
 
     stamps_ns: NDArray[np.int64]
     values: NDArray[np.float64]
     log_time_ns: NDArray[np.int64]
+    vectors: NDArray[np.float64] | None = None
 
     def sorted(self) -> Series:
         """By stamp, duplicates removed."""
         stamps, first = np.unique(self.stamps_ns, return_index=True)
-        return Series(stamps, self.values[first], self.log_time_ns[first])
+        vectors = None if self.vectors is None else self.vectors[first]
+        return Series(stamps, self.values[first], self.log_time_ns[first], vectors)
+
+    def component(self, axis: str) -> NDArray[np.float64]:
+        """One component [rad/s]: ``"z"`` is :attr:`values`, ``"x"``/``"y"`` a column of :attr:`vectors`.
+
+        Raises
+        ------
+        ValueError
+            If ``axis`` is not x, y or z, or x/y is asked of a series without vectors.
+        """
+        if axis == "z":
+            return self.values
+        if axis not in AXES:
+            raise ValueError(f"axis={axis!r} is not a vector component; use one of {tuple(AXES)}")
+        if self.vectors is None:
+            raise ValueError(f"this series holds only the z component; axis={axis!r} is not available")
+        return self.vectors[:, AXES.index(axis)]
+
+    def rows(self, axes: str) -> NDArray[np.float64]:
+        """The samples as the accumulator takes them: (M,) z values for axes z, (M, 3) rows for xyz."""
+        if check_axes(axes) == "z":
+            return self.values
+        return np.stack([self.component(a) for a in axes], axis=1)
 
 
 @dataclass
@@ -93,6 +125,23 @@ class GyroBag:
         """The UQ node's final summary stored in the bag (record ``gyro_uq/summary``), if any."""
         record = self.records.get("gyro_uq/summary")
         return json.loads(record["json"]) if record and "json" in record else None
+
+    def axes(self) -> str:
+        """``"z"`` or ``"xyz"``: the UQ node's recorded settings, else the instances' announced ``axes``
+        (true_parameters records), else ``"z"``.
+
+        Raises
+        ------
+        ValueError
+            If the instances announce different axes, or an unknown value.
+        """
+        settings = self.uq_settings()
+        if settings is not None:
+            return settings.axes
+        announced = {v["axes"] for v in self.true_parameters().values() if "axes" in v}
+        if len(announced) > 1:
+            raise ValueError(f"{self.path}: the instances announce different axes {sorted(announced)}")
+        return check_axes(announced.pop()) if announced else "z"
 
     def uq_settings(self) -> UqSettings | None:
         """The UQ node's accumulator settings (record ``gyro_uq/settings``), if any."""
@@ -164,13 +213,18 @@ def load_gyro_bag(path: str | os.PathLike[str]) -> GyroBag:
         namespace, stream = streams[topic]
         if stream == "truth" and namespace not in namespaces:
             continue
-        stamps, values = extract_stamped_z(messages, "vector3_stamped" if stream == "truth" else "imu")
-        series[(stream, namespaces[namespace])] = Series(stamps, values, np.asarray(log[topic], np.int64))
+        stamps, vectors = extract_stamped_vector(messages, "vector3_stamped" if stream == "truth" else "imu")
+        log_times = np.asarray(log[topic], np.int64)
+        series[(stream, namespaces[namespace])] = Series(stamps, vectors[:, 2].copy(), log_times, vectors)
     return GyroBag(str(path), namespaces, series, records, topics, truncated, dict(stats))
 
 
 def offline_accumulator(
-    bag: GyroBag, settings: UqSettings | None = None, origin_ns: int | None = None, truth: str = "auto"
+    bag: GyroBag,
+    settings: UqSettings | None = None,
+    origin_ns: int | None = None,
+    truth: str = "auto",
+    axes: str | None = None,
 ) -> UqAccumulator:
     """Recompute the UQ statistics from the bag with the same accumulator the node runs.
 
@@ -184,13 +238,23 @@ def offline_accumulator(
     truth : {"auto", "shared", "per_instance"}
         "shared" uses the first instance's truth for all (what the node does by default); "auto" follows
         the node's recorded truth mode.
+    axes : {"z", "xyz"}, optional
+        Single-axis or triad statistics (overrides the settings' axes); default: those of ``settings``
+        when given, else :meth:`GyroBag.axes`.
 
     Returns
     -------
     UqAccumulator
         Processed with ``final``; samples are fed in the order they were recorded (log time), per stream.
     """
+    explicit = settings is not None
     settings = settings or bag.uq_settings() or UqSettings(sample_period_ns=bag.sample_period_ns())
+    if axes is not None:
+        wanted = check_axes(axes)
+    else:
+        wanted = settings.axes if explicit else bag.axes()
+    if settings.axes != wanted:
+        settings = replace(settings, axes=wanted)
     online = bag.online_summary()
     if origin_ns is None and online is not None:
         origin_ns = online.get("origin_ns")
@@ -202,14 +266,14 @@ def offline_accumulator(
     if truths:
         if truth == "shared":
             first = min(truths)
-            acc.add("truth", SHARED, truths[first].stamps_ns, truths[first].values)
+            acc.add("truth", SHARED, truths[first].stamps_ns, truths[first].rows(settings.axes))
         else:
             for instance, s in sorted(truths.items()):
-                acc.add("truth", instance, s.stamps_ns, s.values)
+                acc.add("truth", instance, s.stamps_ns, s.rows(settings.axes))
     for stream in ("data", "raw"):
         for (name, instance), s in sorted(bag.series.items()):
             if name == stream:
-                acc.add(stream, instance, s.stamps_ns, s.values)
+                acc.add(stream, instance, s.stamps_ns, s.rows(settings.axes))
     acc.process(final=True)
     for name, values in bag.records.items():
         if name.startswith("gyro_sim/true_parameters/"):
