@@ -42,6 +42,7 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "gyro_sim.__main__": ("gyro_sim",),
     "=gyro_sim": (),  # the package __init__ (only __version__)
     "gyro_uq.stats": (),
+    "gyro_uq.stats.axes": (),  # the lowest piece of the engine: which axes, which channels (imports nothing)
     "gyro_uq.parallel": ("gyro_sim.core",),  # instance ranges on Dask: a peer of stats, used by study
     "gyro_uq.bag": ("gyro_sim.naming", "gyro_sim.shutdown", "=gyro_uq"),
     "gyro_uq.online": ("gyro_sim.naming", "gyro_sim.shutdown", "gyro_uq.stats", "gyro_uq.bag", "=gyro_uq"),

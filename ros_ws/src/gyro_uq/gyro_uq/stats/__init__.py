@@ -9,6 +9,7 @@ The online node, the bag analysis, the merge tool and the study all use these mo
 - :mod:`~gyro_uq.stats.convergence` — estimates over growing sample counts and the convergence criterion;
 - :mod:`~gyro_uq.stats.intervals` — stamp quantisation to time indices and run-length sets of them;
 - :mod:`~gyro_uq.stats.counters` — per-stream arrival and loss bookkeeping;
+- :mod:`~gyro_uq.stats.axes` — single-axis (``z``) or triad (``xyz``) devices and their per-axis channels;
 - :mod:`~gyro_uq.stats.stores` — the accumulator's storage (truth, keyed moments, fit moments, ensemble rows);
 - :mod:`~gyro_uq.stats.accumulator` — :class:`UqAccumulator` and :class:`UqSettings`, the UQ node's engine;
 - :mod:`~gyro_uq.stats.segments`, :mod:`~gyro_uq.stats.liveness` — restarts and silent streams;
@@ -21,6 +22,7 @@ The online node, the bag analysis, the merge tool and the study all use these mo
 __all__ = [
     "accumulator",
     "allan",
+    "axes",
     "convergence",
     "counters",
     "fits",
