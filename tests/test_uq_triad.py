@@ -187,6 +187,23 @@ def test_a_lost_message_is_one_missing_sample_on_every_axis_and_a_non_finite_com
         assert acc.ensemble_table(f"data/{axis}")["count"][[99, 100, 299, 300]].tolist() == [2, 1, 2, 1], axis
 
 
+def test_a_step_of_one_component_unsettles_every_axis() -> None:
+    """settle_time with a step on x only: y and z lose the same 20 samples after it as x (a per-component
+    criterion would keep them on y and z)."""
+    run = make_triad_run()
+    truth = run["truth"].copy()
+    truth[:, 1:] = truth[0, 1:]  # y and z constant, x steps at STEP
+    acc = UqAccumulator(UqSettings(P, steady_start=0.1, settle_time=0.1, axes="xyz"), origin_ns=T0)
+    acc.add("truth", SHARED, run["stamps"], truth)
+    acc.add("data", 0, run["stamps"], run["rate"][0])
+    acc.process(final=True)
+    # 20 samples (0.1 s) after the first truth sample (k = 1 starts a constant stretch) and after the step.
+    k = run["k"]
+    settled = (k >= 20) & (k - 1 >= 20) & ((k < STEP) | (k >= STEP + 20))
+    for axis in AXES:
+        assert acc.instance_table(f"data/{axis}")["steady_count"].tolist() == [int(settled.sum())], axis
+
+
 def test_bad_axes_input_is_refused_naming_the_value() -> None:
     with pytest.raises(ValueError, match=r"axes='xy' is not allowed; use one of \('z', 'xyz'\)"):
         UqSettings(P, axes="xy")
