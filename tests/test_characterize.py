@@ -172,8 +172,7 @@ def test_designed_device_resolves_n_b_and_k_and_a_misconfigured_spec_fails() -> 
     """The emulator with the synthetic test's design: N, B, K each dominate a decade of a 20-minute record.
 
     N = 0.1 °/√h, B = 10 °/h, K = 200 °/h/√h at 1 kHz kept as 100 Hz block means (white meets the floor at
-    0.8 s, the floor meets the random walk at 12 s). The error model is advanced once per 10-sample block
-    (DeviceUnderTest.block_errors): a wrong block length there (dt for dt·10) would put K √10 off. The old
+    0.8 s, the floor meets the random walk at 12 s). The old
     design (N 0.5 °/√h, K 30 °/h/√h) met the floor at 529 s, beyond the record's 400 s: there K̂ scatters by
     90 % per device and 38 % of the fits put K² at 0, so its 16-device mean (25 % low) was noise, not a bias
     of the fit. Power as in the synthetic test: with 32 devices the

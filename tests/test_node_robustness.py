@@ -82,6 +82,10 @@ def values_of(array: DiagnosticArray) -> dict[str, str]:
         (["--params-file", "{broken}"], "is not valid YAML"),
         (["-p", "output_rat:=400.0"], "closest known: output_rate"),
         (["-p", "profile.times:=[0.0, 1.0, 0.5]", "-p", "profile.rates:=[1.0, 2.0, 3.0]"], "times[2]=0.5 s"),
+        (["-p", "device:=no_such_part"], "is not a preset or an existing file; allowed presets"),
+        (["-p", "axes:=xy"], "axes='xy' is not allowed"),
+        (["-p", "bias_correlation_time:=0.0"], "bias_correlation_time"),
+        (["-p", "axes:=xyz", "-p", "misalignment:=[0.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]"], "small rotation"),
     ],
 )
 def test_bad_startup_input_exits_2_with_one_message(arguments: list[str], expected: str, tmp_path: Path) -> None:

@@ -84,7 +84,9 @@ def test_triad_devices_are_device_major_instances_and_misalignment_is_fixed_per_
 
 def test_temperature_moves_the_mismatch_by_the_drawn_differential_coefficient() -> None:
     """Over 400 devices Δϑ/ΔT has the configured mean and spread (bounds: 4 standard errors)."""
-    thermal = ResonatorThermalModel(differential_frequency_coefficient=2e-6, differential_frequency_coefficient_spread=1e-6)
+    thermal = ResonatorThermalModel(
+        differential_frequency_coefficient=2e-6, differential_frequency_coefficient_spread=1e-6
+    )
     population = Population.draw("mass_spring", 400, seed=8, fixed=QUIET)
     part = GyroPart(population, thermal=thermal, output_rate=OUTPUT_RATE)
     start = part.simulator.tuned_parameters["frequency_mismatch"].copy()

@@ -1,15 +1,11 @@
 """The device under test: N single-axis devices of one part, driven by a rate profile (offline, ROS-free).
 
-How the device is composed today (until :class:`~gyro_sim.core.simulator.GyroSimulator` integrates the
-error model; docs/characterize.md): the simulator steps the resonator physics with the device's white
-rate noise N (its ``DriftNoiseParameters.rate_noise_density``, drawn in the kernel) and returns the
-calibrated and raw rates; :class:`~gyro_sim.core.errors.ErrorModel` (with its own ``rate_noise_density``
-left 0, so N is not counted twice) then adds, per output sample, the IEEE 952 terms (bias instability,
-rate random walk, Gauss–Markov and turn-on bias, g-sensitivity, bias temperature coefficient), scales by
-the scale-factor temperature coefficient, clips to the full-scale range and quantizes. The same error
-realisation is added to both channels. The error terms are therefore output-referred here (not filtered by
-the resonator and the demodulator); at the averaging times and frequencies the procedures read them
-(τ >= 0.1 s, well inside the bandwidth) that makes no difference.
+The devices are the part the node emulates (:func:`gyro_sim.device.build.build_part`, a
+:class:`~gyro_sim.core.part.GyroPart`): the resonator physics with the device's white rate noise N drawn in
+the stepping kernel, the IEEE 952 terms of :class:`~gyro_sim.core.errors.ErrorModel` (bias instability,
+rate random walk, Gauss–Markov and turn-on bias, g-sensitivity, temperature coefficients) added to the rate
+the resonator feels, the thermal physics, and the output stage (full-scale clipping, then the LSB) on both
+published channels, per output sample. A block-mean record keeps only means of the published samples.
 
 The thesis' exponential drift σ1·(exp(a_d·t) − 1) (eq. 2.10) is switched off: it grows without bound
 (e^7200 over a 2-hour record; it saturates the thesis device within ten seconds) and has no datasheet
@@ -25,11 +21,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gyro_sim.core.closed_forms import drive_time_constant
-from gyro_sim.core.errors import ErrorModel, clip_and_quantize
+from gyro_sim.core.errors import ErrorModel
 from gyro_sim.core.population import Population
 from gyro_sim.core.rate_profiles import RateProfile
 from gyro_sim.core.simulator import GyroSimulator
 from gyro_sim.device import Device, load_device, preset_names
+from gyro_sim.device.build import build_part
 from gyro_uq.characterize.errors import CharacterizationError
 
 __all__ = ["BenchRecord", "DeviceUnderTest", "load_bench_device"]
@@ -83,10 +80,6 @@ class DeviceUnderTest:
         Population seed: device i of a seed is the same device in every run and batch size.
     turn_on_seed : int
         The power-on (a new value is a new turn-on bias and new error-process realisations).
-    block_errors : bool
-        In block-mean records (:meth:`run` with ``block`` > 1) advance the error model once per block
-        where the output stage is linear (see :func:`_output_stage_is_linear`); False advances it per
-        output sample always (the same law, another realisation; kept for the benchmark and the test).
     first_instance : int
         Index of the first device in the seed's population, >= 0 (a range of a population run in pieces).
     """
@@ -98,7 +91,6 @@ class DeviceUnderTest:
         seed: int = 0,
         turn_on_seed: int = 0,
         *,
-        block_errors: bool = True,
         first_instance: int = 0,
     ) -> None:
         if int(devices) != devices or devices < 1:
@@ -110,40 +102,30 @@ class DeviceUnderTest:
         self.device = device
         self.devices = int(devices)
         self.seed = int(seed)
-        drift = dict(device.drift_noise, drift_coefficient=0.0)
-        self.population = Population.draw(
-            device.model,
+        self.part = build_part(
+            device,
             self.devices,
             self.seed,
-            fixed={**device.resonator, **drift},
-            first_instance=int(first_instance),
+            first_device=int(first_instance),
+            turn_on_seed=int(turn_on_seed),
+            exponential_drift=False,
         )
-        self.simulator = GyroSimulator(
-            self.population,
-            output_rate=device.output_rate,
-            rate_range=device.rate_range,
-            demodulator_bandwidth=device.demodulator_bandwidth,
-            nominal=dict(device.resonator),
-        )
-        self.errors = self._error_model(turn_on_seed)
-        self.block_errors = bool(block_errors)
+        self.population: Population = self.part.population
+        self.simulator: GyroSimulator = self.part.simulator
         self._settled = False
 
-    def _error_model(self, turn_on_seed: int) -> ErrorModel:
-        return ErrorModel.for_population(
-            self.population,
-            {**self.device.error_parameters, "rate_noise_density": 0.0},
-            turn_on_seed=turn_on_seed,
-            rate_range=self.device.rate_range,
-        )
+    @property
+    def errors(self) -> ErrorModel:
+        """The current power-on's error model (its parameters are the device's, SI)."""
+        return self.part.errors
 
     def power_on(self, turn_on_seed: int) -> None:
         """A new power-on of the same devices: new turn-on bias and error processes (the physics keeps running).
 
         The resonator's white noise (drawn in the kernel from the device's noise key) is not restarted:
-        only the error model knows the turn-on seed today.
+        only the error model knows the turn-on seed.
         """
-        self.errors = self._error_model(turn_on_seed)
+        self.part.power_on(turn_on_seed)
 
     @property
     def output_rate(self) -> float:
@@ -217,30 +199,21 @@ class DeviceUnderTest:
         accel = None if acceleration is None else np.asarray(acceleration, dtype=np.float64)
         rates, raws, truths = [], [], []
         done = 0
-        dt = 1.0 / self.output_rate
         while done < total:
             count = min(chunk, total - done)
-            out = self.simulator.advance(count, shifted, outputs=("rate", "raw_rate") if raw else ("rate",))
-            temp = None if temperature is None else np.full(count, float(temperature))
-            scale = 1.0 + self.errors.scale_factor_error(temp, count)
-            lsb = self.errors.parameters["quantization_step"]
-            full_scale = self.device.rate_range
+            out = self.part.advance(
+                count,
+                shifted,
+                acceleration=accel,
+                temperature=temperature,
+                outputs=("rate", "raw_rate") if raw else ("rate",),
+            )
             assert out.rate is not None  # asked for in outputs
-            if block > 1 and self.block_errors and _output_stage_is_linear(out.rate, lsb, full_scale):
-                # Only the block means are kept, and the output stage acts linearly on these samples, so the
-                # error's block mean is all that counts: one exact advance over each block (the same law as
-                # the mean of its per-sample means) instead of block-many, which cost 20x the physics.
-                per_block = self.errors.advance(
-                    count // block, dt * block, acceleration=accel, temperature=None if temp is None else temp[::block]
-                )
-                error = np.repeat(per_block, block, axis=1)
-            else:
-                error = self.errors.advance(count, dt, acceleration=accel, temperature=temp)
-            rates.append(_block_mean(clip_and_quantize(scale * out.rate + error, lsb, full_scale)[0], block))
+            rates.append(_block_mean(out.rate[:, 0, :], block))
             if raw:
                 assert out.raw_rate is not None
-                raws.append(_block_mean(clip_and_quantize(scale * out.raw_rate + error, lsb, full_scale)[0], block))
-            truths.append(_block_mean(np.atleast_2d(out.true_rate)[:1], block)[0])
+                raws.append(_block_mean(out.raw_rate[:, 0, :], block))
+            truths.append(_block_mean(out.true_rate[2:3], block)[0])
             done += count
             if progress is not None:
                 progress(count)
@@ -252,23 +225,6 @@ class DeviceUnderTest:
             raw_rate=np.concatenate(raws, axis=1) if raw else None,
             sample_rate=fs,
         )
-
-
-def _output_stage_is_linear(rate: NDArray[np.float64], lsb: ArrayLike, full_scale: float) -> bool:
-    """Whether clipping and rounding leave block means of rate + error depending on the error's block mean alone.
-
-    No clipping: every sample within half the full-scale range (the error processes move by orders of
-    magnitude less than the other half within a block). Rounding dithered: the sample-to-sample noise of
-    every device, std(diff)/√2, at least one LSB, so the rounding error is uniform, white and independent
-    of the signal (its characteristic function at 2π/q is below e^{−2π²}); a low-passed noise below one LSB
-    (icm42688p: 0.3 LSB) fails this and keeps the per-sample error.
-    """
-    if np.max(np.abs(rate)) >= 0.5 * full_scale:
-        return False
-    step = np.asarray(lsb, dtype=np.float64)
-    if np.all(step == 0.0):
-        return True
-    return bool(np.all(np.std(np.diff(rate, axis=1), axis=1) / np.sqrt(2.0) >= step))
 
 
 def _block_mean(values: NDArray[np.float64], block: int) -> NDArray[np.float64]:

@@ -32,9 +32,9 @@ from gyro_uq.parallel import ClusterSettings, RangeExecutor
 __all__ = ["COMPOSITION", "FULL", "QUICK", "Characterization", "Settings", "characterize", "write_outputs"]
 
 COMPOSITION = (
-    "Device composed as GyroSimulator (resonator physics, white noise N, demodulation) plus ErrorModel "
-    "(IEEE 952 terms, temperature and g terms, clipping, LSB) added to its output, until the simulator "
-    "integrates the error model; the thesis' exponential drift is off."
+    "The part as the node emulates it (gyro_sim.core.part.GyroPart): resonator physics with white noise N, "
+    "the IEEE 952 terms, temperature and g terms added to the rate the resonator feels, demodulation, "
+    "then clipping and the LSB; the thesis' exponential drift is off."
 )
 _DEG = 180.0 / math.pi
 
