@@ -50,7 +50,7 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "gyro_uq.characterize": ("gyro_sim", "gyro_uq.stats", "gyro_uq.bag", "gyro_uq.parallel"),  # ranges: on Dask
     "gyro_uq.characterize.settings": (),  # plain record lengths: imports nothing of ours
     "gyro_uq.characterize.row_fits": (),  # per-device least squares: numpy only
-    "gyro_uq.study": ("gyro_sim.core", "gyro_sim.naming", "gyro_uq.stats", "gyro_uq.parallel"),
+    "gyro_uq.study": ("gyro_sim.core", "gyro_sim.device", "gyro_sim.naming", "gyro_uq.stats", "gyro_uq.parallel"),
     "gyro_uq.merge_checks": ("gyro_uq.stats",),
     "gyro_uq.merge": ("gyro_uq.stats", "gyro_uq.merge_checks"),
     "gyro_uq.demo_shards": ("gyro_sim", "gyro_uq"),

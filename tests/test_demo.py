@@ -53,6 +53,41 @@ def test_scripts_demo_runs_the_whole_pipeline_and_says_where_the_results_are(tmp
         assert max(v for k, v in differences.items() if not k.endswith(("compared", "only_one_side"))) < 1e-9
 
 
+def test_demo_of_a_preset_triad_is_complete_per_axis(tmp_path: Path) -> None:
+    """The emulator, the UQ node, the recorder and the analysis end to end with ``--device crh03 --axes xyz``.
+
+    Three triads of the ring preset: every message arrives (per message, three axes each), the statistics
+    come per axis, the recorded Imu carries the diagonal covariance, and gyro_analyze draws per-axis Allan
+    curves from the bag.
+    """
+    out = tmp_path / "demo"
+    env = dict(os.environ)
+    env["GYRO_DEMO_DOMAIN_ID"] = os.environ["ROS_DOMAIN_ID"]
+    env["GYRO_DEMO_SKIP_SETUP"] = "1"
+    # imu/data only: the raw channel's triads are covered by test_uq_triad_node.py, and on a loaded 2-core
+    # machine the emulator may shed imu/data_raw by design (overload_policy), which would fail "nothing lost".
+    command = [str(ROOT / "scripts" / "demo"), "--instances", "3", "--duration", "3", "--out", str(out),
+               "--device", "crh03", "--axes", "xyz", "--no-raw"]  # fmt: skip
+    run = subprocess.run(command, env=env, capture_output=True, text=True, timeout=240)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "complete, nothing lost: yes" in run.stdout, run.stdout
+    summary = json.loads((out / "uq_summary.json").read_text())
+    assert summary["lossless"] and summary["settings"]["axes"] == "xyz"
+    assert sorted(summary["channels"]) == [f"data/{a}" for a in "xyz"]
+    assert summary["loss"]["data"]["received"] == 3 * summary["loss"]["truth"]["received"]
+    with AnyReader([out / "bag"]) as reader:
+        imu = next(c for c in reader.connections if c.topic == "/gyro_001/imu/data")
+        for connection, _, data in reader.messages(connections=[imu]):
+            message = reader.deserialize(data, connection.msgtype)
+            covariance = message.angular_velocity_covariance
+            assert covariance[0] > 0 and covariance[4] > 0 and covariance[8] > 0 and covariance[1] == 0.0
+            break
+    analysis = json.loads((out / "analysis" / "analysis.json").read_text())
+    assert sorted(analysis["allan_axes"]) == ["x", "y", "z"]
+    for axis in "xyz":
+        assert (out / "analysis" / f"allan_{axis}.png").stat().st_size > 10_000
+
+
 def _children(pid: int) -> list[int]:
     """PIDs whose parent is ``pid`` (read from /proc; nothing is matched by name)."""
     found = []

@@ -154,3 +154,25 @@ def test_quick_results_carry_the_physics(quick_runs) -> None:
     assert bias["S1"][names.index("rate_bias")] > 0.9
     ratio_peak = mass_spring["frequency"]["points"]["operating"]["fits"]["q2_q1_frequency"]
     assert ratio_peak["paired"] == pytest.approx(164536.0, rel=1e-3)
+
+
+def test_device_sets_the_model_and_the_operating_point(tmp_path: Path) -> None:
+    """``--device crh03``: the ring model only, at the preset's resonator values; a bad device exits 2."""
+    from gyro_sim.device import load_device
+
+    part = load_device("crh03")
+    result = _run("--device", "crh03", "--quick", "--parts", "frequency", "--no-plots", "--out", str(tmp_path))
+    assert result.returncode == 0, result.stderr[-2000:]
+    found = list(tmp_path.rglob("*.json"))
+    entry = None
+    for path in found:
+        data = json.loads(path.read_text())
+        if isinstance(data, dict) and "models" in data:
+            entry = data["models"]
+            break
+    assert entry is not None, [p.name for p in found]
+    assert list(entry) == ["ring"]
+    for name, value in part.resonator.items():
+        assert entry["ring"]["fixed"][name] == value
+    bad = _run("--device", "no_such_part", "--quick", "--out", str(tmp_path / "bad"), timeout=60)
+    assert bad.returncode == 2 and "no_such_part" in bad.stderr and "Traceback" not in bad.stderr

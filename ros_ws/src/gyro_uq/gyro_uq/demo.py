@@ -105,6 +105,12 @@ class DemoOptions:
     emulator_prefix : tuple of tuple of str
         With shards: a command prefix for each emulator shard (e.g. ``ip netns exec host_a`` to run it on
         another network namespace as a "host"); empty: every process runs here.
+    device : str
+        A part to emulate (the node's ``device``: a preset or a device/Kalibr file); empty: the thesis design.
+        The demo keeps its own output rate; a device bandwidth at or above half of it is lowered to 0.4 of
+        the rate (said when it happens).
+    axes : str
+        ``z`` (single-axis devices) or ``xyz`` (triads), for the emulator and the UQ node.
     """
 
     instances: int = 20
@@ -124,8 +130,12 @@ class DemoOptions:
     shards: int = 1
     uq_shards: int = 0
     emulator_prefix: tuple[tuple[str, ...], ...] = ()
+    device: str = ""
+    axes: str = "z"
 
     def __post_init__(self) -> None:
+        if self.axes not in ("z", "xyz"):
+            raise ValueError(f"axes={self.axes!r}; allowed: 'z', 'xyz'")
         if self.instances < 1:
             raise ValueError(f"instances={self.instances} must be >= 1")
         if self.shards < 1 or (self.shards > 1 and self.instances < 2 * self.shards):
@@ -262,6 +272,18 @@ def emulator_parameters(options: DemoOptions) -> dict[str, Any]:
         "qos_depth": 1000,
     }
     parameters.update({f"spread.{name}": float(value) for name, value in options.spreads.items()})
+    parameters["axes"] = options.axes
+    if options.device:
+        from gyro_sim.device import load_device
+
+        part = load_device(options.device)
+        parameters["device"] = options.device
+        parameters["model"] = part.model
+        if part.demodulator_bandwidth >= 0.5 * options.output_rate:
+            parameters["demodulator_bandwidth"] = 0.4 * options.output_rate
+        # The demo's spreads are of the thesis' mass-spring parameters; a ring part keeps its own values.
+        if part.model != "mass_spring":
+            parameters = {k: v for k, v in parameters.items() if not k.startswith("spread.")}
     return parameters
 
 
@@ -291,6 +313,7 @@ def uq_parameters(options: DemoOptions, bag: Path, out: Path, t0_ns: int) -> dic
         "record_all": True,
         "record_exclude": options.record_exclude,
         "summary_dir": str(out),
+        "axes": options.axes,
     }
 
 
@@ -714,6 +737,8 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--seed", type=int, default=defaults.seed, help="population seed (%(default)s)")
     parser.add_argument("--rate", type=float, default=defaults.output_rate, help="output rate in Hz (%(default)s)")
     parser.add_argument("--speed", type=float, default=1.0, help="model seconds per wall second (%(default)s)")
+    parser.add_argument("--device", default="", help="a part to emulate: preset name or device/Kalibr YAML file")
+    parser.add_argument("--axes", choices=("z", "xyz"), default="z", help="single-axis devices or triads (%(default)s)")
     parser.add_argument("--no-raw", action="store_true", help="statistics of imu/data only")
     parser.add_argument("--no-analysis", action="store_true", help="skip the plots and the report")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -753,7 +778,18 @@ def main(argv: Sequence[str] | None = None) -> int:
             shards=args.shards,
             uq_shards=args.uq_shards,
             emulator_prefix=tuple(tuple(shlex.split(p)) for p in args.emulator_prefix),
+            device=args.device,
+            axes=args.axes,
         )
+        if options.device:
+            from gyro_sim.device import load_device
+
+            part = load_device(options.device)
+            if part.demodulator_bandwidth >= 0.5 * options.output_rate:
+                _say(
+                    f"{options.device}: demodulator bandwidth {part.demodulator_bandwidth:g} Hz lowered to "
+                    f"{0.4 * options.output_rate:g} Hz for the demo's {options.output_rate:g} Hz (use --rate)"
+                )
     except ValueError as error:
         parser.error(str(error))
     from gyro_sim.shutdown import stop_on_signals  # imports rclpy: not before the options are checked

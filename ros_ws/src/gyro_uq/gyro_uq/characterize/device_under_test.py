@@ -153,7 +153,7 @@ class DeviceUnderTest:
         """Run the devices at rest until the drive amplitude and the filters have settled (once)."""
         if not self._settled:
             samples = max(1, round(self.settling_time * self.output_rate))
-            self.simulator.advance(samples, np.zeros(samples * self.simulator.decimation), outputs=("rate",))
+            self.part.advance(samples, np.zeros(samples * self.simulator.decimation), outputs=("rate",))
             self._settled = True
 
     def run(

@@ -59,6 +59,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--models", nargs="+", choices=sorted(CASES), default=list(CASES), help="gyroscopes to study (default: both)"
     )
+    parser.add_argument(
+        "--device",
+        default="",
+        help="study a part: preset name or device/Kalibr YAML file; its model and resonator values replace "
+        "--models and the thesis operating point (the swept inputs keep the study's design)",
+    )
     parser.add_argument("--parts", nargs="+", choices=PARTS, default=list(PARTS), help="parts to run (default: all)")
     budget = parser.add_argument_group("budget (defaults: the full study; --quick lowers them)")
     budget.add_argument("--paths", type=int, help=f"sample paths of the robustness sets (default {d.paths})")
@@ -162,9 +168,15 @@ def options_from(args: argparse.Namespace) -> StudyOptions:
     if args.samples_per_period < 16:
         raise ValueError(f"--samples-per-period={args.samples_per_period} must be at least 16")
     criterion = Criterion(args.mean_tolerance, args.std_tolerance, args.confidence)
+    models = tuple(m for m in CASES if m in args.models)
+    if args.device:
+        from gyro_sim.device import load_device
+
+        models = (load_device(args.device).model,)  # a ValueError names an unknown preset or a bad file
     return StudyOptions(
+        device=args.device,
         seed=args.seed,
-        models=tuple(m for m in CASES if m in args.models),
+        models=models,
         parts=parts_from(args.parts),
         budget=budget,
         criterion=criterion,

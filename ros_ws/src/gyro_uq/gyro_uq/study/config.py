@@ -13,6 +13,7 @@ Everything a reader needs to reproduce or question a number is here, in one plac
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import zlib
 from collections.abc import Mapping
@@ -225,6 +226,16 @@ RING = ModelCase(
 )
 
 CASES: Mapping[str, ModelCase] = {"mass_spring": MASS_SPRING, "ring": RING}
+
+
+def case_for_device(case: ModelCase, name: str, resonator: Mapping[str, float]) -> ModelCase:
+    """The study's case of a device's model at the device's resonator values (``gyro_study --device``).
+
+    The device's values replace the operating point (``fixed``); the swept and uncertain inputs keep their
+    nominal values and spreads (they are the study's design), so a device's value of a swept input is
+    overridden where that input is swept.
+    """
+    return dataclasses.replace(case, title=f"{case.title}: {name}", fixed={**case.fixed, **resonator})
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,16 @@ from tqdm import tqdm
 
 from gyro_uq.parallel import ClusterSettings, RangeExecutor
 from gyro_uq.study import plots, report
-from gyro_uq.study.config import CASES, DEFAULT_BUDGET, THESIS, Budget, Criterion, derive_seed
+from gyro_uq.study.config import (
+    CASES,
+    DEFAULT_BUDGET,
+    THESIS,
+    Budget,
+    Criterion,
+    ModelCase,
+    case_for_device,
+    derive_seed,
+)
 from gyro_uq.study.frequency_response import frequency_work, run_frequency_response
 from gyro_uq.study.qmc import qmc_work, run_qmc
 from gyro_uq.study.results import jsonable, write_results
@@ -50,12 +59,22 @@ class StudyOptions:
     uq_noise: bool = True
     quick: bool = False
     plots: bool = True
+    device: str = ""
+
+    def case(self, model: str) -> ModelCase:
+        """The case of ``model``: the thesis operating point, or the device's (``device``) if one is given."""
+        if not self.device:
+            return CASES[model]
+        from gyro_sim.device import load_device
+
+        part = load_device(self.device)
+        return case_for_device(CASES[model], part.name, part.resonator)
 
 
 def _work(options: StudyOptions) -> int:
     total = 0
     for model in options.models:
-        case = CASES[model]
+        case = options.case(model)
         budget = options.budget
         if "robustness" in options.parts:
             total += int(robustness_plan(case, budget)["work"])
@@ -140,7 +159,7 @@ def run_study(
 
     with limit_blas_threads(1), RangeExecutor(cluster, say=say) as executor:
         for model in options.models:
-            case = CASES[model]
+            case = options.case(model)
             entry: dict[str, Any] = {
                 "title": case.title,
                 "fixed": dict(case.fixed),
@@ -204,7 +223,7 @@ def run_study(
     if options.plots:
         began = time.perf_counter()
         for model in options.models:
-            case = CASES[model]
+            case = options.case(model)
             view = {k[len(model) + 1 :]: v for k, v in arrays.items() if k.startswith(f"{model}.")}
             names = []
             for part in options.parts:
