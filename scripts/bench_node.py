@@ -13,8 +13,12 @@
    from the stamps (every instance's stamps are a gap-free 1/output_rate grid), together with the node's
    overruns during the same window. A second row per N subscribes to both Imu topics (2·N·rate messages/s).
 
-Usage: ``.venv/bin/python scripts/bench_node.py [--duration 8] [--rate 200]``. It sets its own
-ROS_DOMAIN_ID (unless given) and localhost-only discovery. The machine's load matters: the numbers are
+With ``--axes xyz`` every N counts triads (three resonators and one three-axis Imu per device; issue
+target: 100 triads at 200 Hz, both Imu channels, zero loss); ``--device`` emulates a preset with its
+IEEE 952 terms on (the demodulator bandwidth is lowered below the output Nyquist frequency if needed).
+
+Usage: ``.venv/bin/python scripts/bench_node.py [--duration 8] [--rate 200] [--axes xyz] [--device crh03]``.
+It sets its own ROS_DOMAIN_ID (unless given) and localhost-only discovery. The machine's load matters: the numbers are
 those of the run, printed with the load average.
 """
 
@@ -74,6 +78,8 @@ class Bench:
         self.executor = EventsExecutor()
         self.executor.add_node(self.node)
         self.diagnostics: list[dict[str, str]] = []
+        self.extra: list[str] = []  # -p arguments of every node started (axes, device)
+        self.device = ""
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 100)
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
@@ -88,8 +94,13 @@ class Bench:
 
     def start(self, instances: int, rate: float) -> subprocess.Popen:
         self.diagnostics.clear()
-        args = ["--ros-args", "-p", f"instances:={instances}", "-p", f"output_rate:={rate}"]
-        if 0.5 * rate <= 50.0:
+        args = ["--ros-args", "-p", f"instances:={instances}", "-p", f"output_rate:={rate}", *self.extra]
+        bandwidth = 50.0
+        if self.device:
+            from gyro_sim.device import load_device
+
+            bandwidth = load_device(self.device).demodulator_bandwidth
+        if 0.5 * rate <= bandwidth:
             args += ["-p", f"demodulator_bandwidth:={0.2 * rate}"]
         process = subprocess.Popen(
             [str(NODE), *args], env=dict(os.environ), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
@@ -189,11 +200,16 @@ def main() -> int:
     parser.add_argument("--duration", type=float, default=8.0, help="measured window per run [s]")
     parser.add_argument("--rate", type=float, default=200.0, help="output rate [Hz]")
     parser.add_argument("--max-instances", type=int, default=1000)
+    parser.add_argument("--axes", choices=("z", "xyz"), default="z", help="single-axis devices or triads")
+    parser.add_argument("--device", default="", help="preset or device file for every node (default: none)")
     options = parser.parse_args()
     bench = Bench()
+    bench.extra = ["-p", f"axes:={options.axes}"] + (["-p", f"device:={options.device}"] if options.device else [])
+    bench.device = options.device
     try:
         print(
-            f"gyro_sim node benchmark: {options.rate:g} Hz, {options.duration:g} s windows, {os.cpu_count()} cores, "
+            f"gyro_sim node benchmark: axes {options.axes}, device {options.device or 'none'}, "
+            f"{options.rate:g} Hz, {options.duration:g} s windows, {os.cpu_count()} cores, "
             f"load average {os.getloadavg()[0]:.2f}, ROS_DOMAIN_ID {os.environ['ROS_DOMAIN_ID']}"
         )
         print("\n1. real-time capacity (no data subscriber)")
