@@ -4,10 +4,11 @@ Every module of both packages is parsed with ``ast`` (imports inside functions i
 a layer; a new module that is not placed fails the test. Power: an upward import anywhere, even a lazy one in
 a function body, names the importing module, the line and the imported module.
 
-A layer key named in an allowed list means that layer only, not the layers nested in it: the ROS-free bench
-``gyro_uq.characterize`` may not import its DDS part ``gyro_uq.characterize.live`` (a layer of its own, above
-it), although the name lies under its own prefix. A prefix that is no layer key (``gyro_sim``) allows every
-layer under it.
+A layer key (a module's own layer, or one named in its allowed list) allows that layer and the layers nested
+in it that sit below it, i.e. are listed before it; a nested layer listed after its parent is above it and
+must be named: the ROS-free bench ``gyro_uq.characterize`` may not import its DDS part
+``gyro_uq.characterize.live``, although the name lies under its own prefix. A prefix that is no layer key
+(``gyro_sim``) allows every layer under it.
 """
 
 from __future__ import annotations
@@ -46,17 +47,26 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "gyro_sim.node": ("gyro_sim",),
     "gyro_sim.__main__": ("gyro_sim",),
     "=gyro_sim": (),  # the package __init__ (only __version__)
+    "gyro_uq.stats.axes": (),  # the lowest piece of the engine: which axes, which channels (imports nothing)
     "gyro_uq.stats": (),
     "gyro_uq.parallel": ("gyro_sim.core",),  # instance ranges on Dask: a peer of stats, used by study
     "gyro_uq.bag": ("gyro_sim.naming", "gyro_sim.shutdown", "=gyro_uq"),
     "gyro_uq.online": ("gyro_sim.naming", "gyro_sim.shutdown", "gyro_uq.stats", "gyro_uq.bag", "=gyro_uq"),
     "gyro_uq.analysis": ("gyro_sim", "gyro_uq.stats", "gyro_uq.bag"),
-    "gyro_uq.characterize": ("gyro_sim", "gyro_uq.stats", "gyro_uq.bag", "gyro_uq.parallel"),
-    # The live bench (rclpy, DDS) above the ROS-free procedures; the command above both.
+    # Nested layers below the bench (listed before it), the bench, then its live part (rclpy, DDS) above the
+    # ROS-free procedures (listed after it: the procedures cannot import it), and the command above both.
+    "gyro_uq.characterize.settings": (),  # plain record lengths: imports nothing of ours
+    "gyro_uq.characterize.row_fits": (),  # per-device least squares: numpy only
+    "gyro_uq.characterize": ("gyro_sim", "gyro_uq.stats", "gyro_uq.bag", "gyro_uq.parallel"),  # ranges: on Dask
     "gyro_uq.characterize.live": ("gyro_sim", "gyro_uq.bag", "gyro_uq.characterize"),
-    "gyro_uq.characterize.cli": ("gyro_sim", "gyro_uq.characterize", "gyro_uq.characterize.live"),
+    "gyro_uq.characterize.cli": (
+        "gyro_sim",
+        "gyro_uq.parallel",
+        "gyro_uq.characterize",
+        "gyro_uq.characterize.live",
+    ),
     "gyro_uq.characterize.__main__": ("gyro_uq.characterize.cli",),
-    "gyro_uq.study": ("gyro_sim.core", "gyro_sim.naming", "gyro_uq.stats", "gyro_uq.parallel"),
+    "gyro_uq.study": ("gyro_sim.core", "gyro_sim.device", "gyro_sim.naming", "gyro_uq.stats", "gyro_uq.parallel"),
     "gyro_uq.merge_checks": ("gyro_uq.stats",),
     "gyro_uq.merge": ("gyro_uq.stats", "gyro_uq.merge_checks"),
     "gyro_uq.demo_shards": ("gyro_sim", "gyro_uq"),
@@ -100,11 +110,16 @@ def _layer(module: str) -> str | None:
     return best
 
 
+_ORDER = {key: index for index, key in enumerate(LAYERS)}
+
+
 def _allows(layer: str, name: str) -> bool:
-    """Whether a module of ``layer`` may import ``name``: a layer key allows that layer only (module docstring)."""
+    """Whether a module of ``layer`` may import ``name`` (module docstring: nested layers by their order)."""
     target = _layer(name)
     for prefix in (layer, *LAYERS[layer]):
-        if _within(name, prefix) and (prefix not in LAYERS or target == prefix):
+        if not _within(name, prefix):
+            continue
+        if prefix not in LAYERS or target == prefix or (target is not None and _ORDER[target] < _ORDER[prefix]):
             return True
     return False
 
@@ -171,5 +186,6 @@ def test_the_checker_sees_a_lazy_upward_import(tmp_path: Path) -> None:
     assert not _allows("gyro_uq.characterize.live", "gyro_uq.characterize.cli")
     assert _allows("gyro_uq.characterize.live", "gyro_uq.characterize.device_under_test")
     assert _allows("gyro_uq.characterize.cli", "gyro_uq.characterize.live")
+    assert _allows("gyro_uq.characterize", "gyro_uq.characterize.row_fits")  # nested and below: listed before
     assert _is_ros("rclpy.node") and _is_ros("sensor_msgs.msg") and _is_ros("rcl_interfaces.srv")
     assert not _is_ros("numpy") and "gyro_uq.characterize" in ROS_FREE

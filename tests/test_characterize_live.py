@@ -3,7 +3,8 @@
 The ROS-free lockstep arithmetic (gyro_uq.characterize.live_plan) is checked against the node's own code:
 its sample clock (gyro_sim.realtime.SampleClock) and its input buffer (gyro_sim.rate_input), which are what
 the live bench has to agree with. The end-to-end test starts a node configured as the device of the offline
-run (the thesis device at 200 Hz, one integration step per sample) and compares the two datasheets.
+run (``-p device:=`` the offline run's device file: the thesis device at 200 Hz with a turn-on bias and a
+g-sensitivity; one integration step per sample, as offline) and compares the two datasheets.
 """
 
 from __future__ import annotations
@@ -39,17 +40,21 @@ from gyro_uq.characterize.runner import QUICK, characterize
 NODE = [str(Path(sys.executable).parent / "gyro_sim_node")]
 DISCOVERY = 60.0  # s: a first node start on a cold kernel cache compiles its map layout (tests/test_node_integration)
 
-# The thesis device at the node's default output rate: what the node below runs with its own defaults.
+# The thesis device at the node's default output rate, with a turn-on bias and a g-sensitivity large against
+# the noise of a 10 s dwell (0.018 °/s), so that the power-on and the acceleration visibly reach the node.
 DEVICE = """device: {name: thesis-200Hz, model: mass_spring, source: "thesis device at 200 Hz"}
 gyroscope:
   rate_noise_density: 0.001 rad/s/sqrt(Hz)
+  turn_on_bias_stddev: 1 deg/s
+  g_sensitivity: 1 deg/s/g
   bandwidth: 50 Hz
   range: 2000 deg/s
   output_rate: 200 Hz
 """
 NODE_ARGS = (
-    *("-p", "use_sim_time:=true", "-p", "input_source:=vector3_stamped"),
-    *("-p", "output_rate:=200.0", "-p", "demodulator_bandwidth:=50.0", "-p", "rate_noise_density:=0.001"),
+    # The bench's clock; the Imu input (it carries the tumble's acceleration); the temperature read from a
+    # topic, which the bench does not drive (so one procedure is "not measured live").
+    *("-p", "use_sim_time:=true", "-p", "input_source:=imu", "-p", "temperature_source:=topic"),
     # One step per sample as the offline bench; one tick may catch up 100 samples: 100-sample lockstep steps.
     *("-p", "decimation:=1", "-p", "max_samples_per_tick:=100", "-p", "qos_depth:=1000"),
 )
@@ -175,9 +180,16 @@ def _wait_until_published(topic: str, timeout: float) -> bool:
 
 
 @pytest.fixture(scope="module")
-def live_node() -> Iterator[None]:
-    """The node, up (its imu/data in the graph) before a test starts the bench's own discovery timeout."""
-    with running(NODE, *NODE_ARGS) as process:
+def device_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("live") / "thesis200.yaml"
+    path.write_text(DEVICE)
+    return path
+
+
+@pytest.fixture(scope="module")
+def live_node(device_file: Path) -> Iterator[None]:
+    """The node running the device file, up (its imu/data in the graph) before the bench's discovery timeout."""
+    with running(NODE, "-p", f"device:={device_file}", *NODE_ARGS) as process:
         assert _wait_until_published("/imu/data", DISCOVERY), "the node did not come up"
         yield
         assert process.poll() is None, "the node died during the test"
@@ -188,21 +200,25 @@ def _figures(path: Path) -> dict:
 
 
 @pytest.mark.dds
-def test_live_datasheet_agrees_with_the_offline_one(live_node: None, tmp_path: Path) -> None:
+def test_live_datasheet_agrees_with_the_offline_one(live_node: None, device_file: Path, tmp_path: Path) -> None:
     """Live quick run against the node, offline run of the same device and seed: the figures agree.
 
-    Agreement: N and both scale factors within the combined 95 % uncertainties of the two runs; −3 dB bandwidth
-    and group delay within 2 % (their datasheet tolerance) of each other and of the specification. The node
-    holds its input at each step's midpoint (with the slope) where the offline core integrates the profile
-    exactly within the step; at one step per sample that raises the thesis device's −3 dB point by 1.3 %
-    (0.06 % at the node's default 5 steps). Power: a rate-table input that reached the node a step late or
-    was held from the previous point shifts the scale factor by far more than the 16 ppm uncertainty; a
-    one-sample misalignment of input and output stamps moves the group delay by 5 ms, 28 % of it; a sample
-    lost or an input that arrived late stops the run (exit 1) before any figure is written. Turn-on, tumble
-    and temperature cannot be given to this node: their rows must say so, with no value.
+    Agreement: N, both scale factors and the g-sensitivity within the combined 95 % uncertainties of the two
+    runs; −3 dB bandwidth and group delay within 2 % (their datasheet tolerance) of each other and of the
+    specification; the turn-on repeatability within 10 % of the offline one (the node draws the same turn-on
+    biases, 1 °/s; the start means differ by their noise alone, 0.026 °/s, 3 % of the spread). The node holds
+    its input at each step's midpoint (with the slope) where the offline core integrates the profile exactly
+    within the step; at one step per sample that raises the thesis device's −3 dB point by 1.3 % (0.06 % at
+    the node's default 5 steps).
+
+    Power: a rate-table input that reached the node a step late or was held from the previous point shifts
+    the scale factor by far more than the 16 ppm uncertainty; a one-sample misalignment of input and output
+    stamps moves the group delay by 5 ms, 28 % of it; an acceleration that did not reach the node reads a
+    g-sensitivity of 0 against 1 °/s/g (± 0.03), a power-on that did not reach it a repeatability of about
+    0.02 °/s against 1; a sample lost or an input that arrived late stops the run (exit 1) before any
+    figure is written. The temperature steps cannot be given to this node (temperature_source topic): their
+    rows must say so, with no value.
     """
-    device_file = tmp_path / "thesis200.yaml"
-    device_file.write_text(DEVICE)
     out = tmp_path / "live"
     quick = ["--quick", "--allan-duration", "30", "--timeout", str(DISCOVERY)]
     assert main(["--live", "--device", str(device_file), *quick, "--out", str(out), "--no-progress"]) == 0
@@ -213,35 +229,29 @@ def test_live_datasheet_agrees_with_the_offline_one(live_node: None, tmp_path: P
     settings = dataclasses.replace(QUICK, allan_duration=30.0)
     offline = {row.key: vars(row) for row in characterize(load_bench_device(str(device_file)), 1, 0, settings).rows}
     rows = live["figures"]
-    for key in ("angle_random_walk", "scale_factor_error", "raw_scale_factor_error"):
+    within_uncertainty = ("angle_random_walk", "scale_factor_error", "raw_scale_factor_error")
+    for key in (*within_uncertainty, "g_sensitivity_x", "g_sensitivity_y", "g_sensitivity_z"):
         a, b = rows[key], offline[key]
         assert abs(a["mean"] - b["mean"]) <= math.hypot(a["uncertainty"], b["uncertainty"]), (key, a, b)
         assert a["uncertainty"] <= 1.5 * b["uncertainty"], (key, a, b)  # the live record is as long as offline
+    for key in ("g_sensitivity_x", "g_sensitivity_y", "g_sensitivity_z", "bandwidth", "group_delay"):
+        assert rows[key]["status"] == "pass", rows[key]
     for key in ("bandwidth", "group_delay"):
-        a, b = rows[key], offline[key]
-        assert abs(a["mean"] / b["mean"] - 1.0) <= 0.02, (key, a["mean"], b["mean"])
-        assert a["status"] == "pass", (key, a)
+        assert abs(rows[key]["mean"] / offline[key]["mean"] - 1.0) <= 0.02, (key, rows[key], offline[key])
+    turn_on = rows["turn_on_repeatability"]["mean"]
+    assert abs(turn_on / offline["turn_on_repeatability"]["mean"] - 1.0) <= 0.10, (turn_on, offline)
     assert rows["angle_random_walk"]["status"] in ("pass", "inconclusive")
-    reasons = {
-        "turn_on_repeatability": "the node has no turn_on_seed parameter",
-        "g_sensitivity_x": "input_source is vector3_stamped",
-        "g_sensitivity_z": "input_source is vector3_stamped",
-        "bias_temperature_coefficient": "the node has no temperature parameter",
-        "scale_factor_temperature_coefficient": "the node has no temperature parameter",
-    }
-    for key, reason in reasons.items():
+    for key in ("bias_temperature_coefficient", "scale_factor_temperature_coefficient"):
         row = rows[key]
         assert row["status"] == "not measured" and math.isnan(row["mean"]) and row["devices"] == [], row
-        assert row["note"].startswith("not measured live: ") and reason in row["note"], row
+        assert row["note"].startswith("not measured live: the node's temperature_source is topic"), row
 
 
 @pytest.mark.dds
 def test_live_with_a_namespace_nobody_publishes_exits_2_naming_it_and_those_that_do(
-    live_node: None, capsys: pytest.CaptureFixture[str], tmp_path: Path
+    live_node: None, device_file: Path, capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
     """--namespace without an imu/data publisher: exit 2 within the timeout, naming it and the namespaces found."""
-    device_file = tmp_path / "thesis200.yaml"
-    device_file.write_text(DEVICE)
     started = time.monotonic()
     probe = ["--live", "--device", str(device_file), "--namespace", "gyro_404", "--timeout", "2"]
     code = main([*probe, "--out", str(tmp_path / "x"), "--no-progress"])

@@ -1,11 +1,15 @@
-"""Virtual IEEE 952/1431 test bench (offline, ROS-free): procedures, datasheet, Kalibr file.
+"""Virtual IEEE 952/1431 test bench: procedures, datasheet, Kalibr file (ROS-free), and its live part.
 
 One module per procedure (``allan_deviation``, ``scale_factor``, ``bias``, ``bandwidth``, ``acceleration``,
-``temperature``), the device under test (``device_under_test``), the figures and their pass/fail rule
-(``figures``), the writers (``datasheet``), the whole run (``runner``) and the command (``cli``).
+``temperature``), the device under test (``device_under_test``), per-device least squares (``row_fits``),
+the figures and their pass/fail rule (``figures``), the writers (``datasheet``), the record lengths
+(``settings``), the run over instance ranges in process or on Dask (``ranges``), the whole run
+(``runner``) and the command (``cli``). The procedures drive a ``bench_device.BenchDevice``: the offline
+device, or ``live.LiveDeviceUnderTest``, a running node over DDS (the one module that imports rclpy; its
+lockstep arithmetic in ``live_plan``).
 See docs/characterize.md.
 """
 
-from gyro_uq.characterize.errors import CharacterizationError
+from gyro_uq.characterize.errors import CharacterizationError, LiveRunError
 
-__all__ = ["CharacterizationError"]
+__all__ = ["CharacterizationError", "LiveRunError"]

@@ -11,8 +11,9 @@ from pathlib import Path
 from gyro_sim.device import Device
 from gyro_uq.characterize.allan_deviation import check_record
 from gyro_uq.characterize.device_under_test import load_bench_device
-from gyro_uq.characterize.errors import CharacterizationError
+from gyro_uq.characterize.errors import CharacterizationError, LiveRunError
 from gyro_uq.characterize.runner import FULL, QUICK, Characterization, Settings, characterize, write_outputs
+from gyro_uq.parallel import ClusterError, ClusterSettings, add_cluster_arguments, cluster_from_arguments
 
 __all__ = ["main"]
 
@@ -29,16 +30,20 @@ _EPILOG = """procedures (each writes a plot; the figures go into datasheet.md/.j
   temperature  temperature steps: bias and scale-factor temperature coefficients.
 outputs: DIR/datasheet.md, datasheet.json, imu.yaml (Kalibr), *.png; with --devices N the population's
 mean, std and 95 % interval of every figure. Offline output is reproducible bit for bit for a seed.
+cluster: --workers N measures the devices in instance ranges on N local Dask worker processes
+(127.0.0.1), --scheduler ADDRESS on an existing Dask cluster, --task-instances K devices per task
+(docs/characterize.md, docs/distributed.md). The datasheet is the same, bit for bit, as in one process.
 live mode (--live [--namespace NS]): the same procedures on a running gyro_sim node over DDS, seen from
-  outside. Start the node with -p use_sim_time:=true and -p input_source:=vector3_stamped (or imu) and the
-  device's output_rate, rate_range and demodulator_bandwidth; the bench publishes /clock itself (as fast as
-  the node answers), plays the input into angular_velocity_in and records NS/imu/data and imu/data_raw
-  (NS default: the first namespace publishing imu/data). --device is the specification the datasheet
-  compares with. Figures whose stimulus the node cannot take are "not measured live" with the reason:
-  turn-on (no turn_on_seed parameter), tumble (input_source not imu), temperature (no temperature
-  parameter). A missing output sample or an input that reached the node late is an error.
-exit codes: 0 done, 2 bad input (unknown device, record too short, no node publishing imu/data in NS,
-  a node not set up for the live bench), or a live run that lost a sample."""
+  outside. Start the node with -p use_sim_time:=true, -p input_source:=vector3_stamped (or imu) and the
+  device (-p device:=<the --device>); the bench publishes /clock itself (as fast as the node answers),
+  plays the input into angular_velocity_in and records NS/imu/data and imu/data_raw (NS default: the first
+  namespace publishing imu/data). --device is the specification the datasheet compares with. Figures
+  whose stimulus the node cannot take are "not measured live" with the reason: turn-on (no turn_on_seed
+  parameter), tumble (input_source not imu), temperature (no temperature parameter, or temperature_source
+  topic). A missing output sample or an input that reached the node late stops the run (exit 1).
+exit codes: 0 done, 1 a live run that lost a sample, 2 bad input (unknown device, record too short, a
+bad value found in a task, an unreachable --scheduler, no node publishing imu/data in NS, a node not set
+up for the live bench)."""
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -65,21 +70,21 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--timeout", type=float, help="--live: seconds to wait for discovery and for each step (default 5)"
     )
+    add_cluster_arguments(parser)
     return parser
 
 
-def _offline(args: argparse.Namespace, device: Device, settings: Settings) -> Characterization:
+def _offline(
+    args: argparse.Namespace, device: Device, settings: Settings, cluster: ClusterSettings
+) -> Characterization:
     from tqdm import tqdm
 
     if args.devices < 1:
         raise CharacterizationError(f"--devices {args.devices}; allowed: >= 1")
+    seed = 0 if args.seed is None else args.seed
     total = settings.samples(device.output_rate, 0.2) * args.devices
     with tqdm(total=total, unit="sample", unit_scale=True, disable=args.no_progress, file=sys.stderr) as bar:
-
-        def advance(samples: int) -> None:
-            bar.update(samples * args.devices)
-
-        return characterize(device, args.devices, 0 if args.seed is None else args.seed, settings, progress=advance)
+        return characterize(device, args.devices, seed, settings, progress=bar.update, cluster=cluster)
 
 
 def _live(args: argparse.Namespace, device: Device, settings: Settings) -> tuple[Characterization, str]:
@@ -93,6 +98,8 @@ def _live(args: argparse.Namespace, device: Device, settings: Settings) -> tuple
         raise CharacterizationError(f"--devices {args.devices} with --live; allowed: 1 (the node's device at NS)")
     if args.seed is not None:
         raise CharacterizationError("--seed with --live: the node's own seed parameter draws its device; omit --seed")
+    if args.workers != 1 or args.scheduler is not None or args.task_instances is not None:
+        raise CharacterizationError("--workers, --scheduler and --task-instances belong to the offline bench")
     with LiveDeviceUnderTest(device, args.namespace, timeout=5.0 if args.timeout is None else args.timeout) as dut:
         composition = (
             f"Black box: the gyro_sim node {dut.target.node}, device namespace {dut.target.namespace}, over DDS; "
@@ -122,6 +129,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if not args.live and (args.namespace is not None or args.timeout is not None):
             raise CharacterizationError("--namespace and --timeout belong to --live; add --live or drop them")
+        cluster = cluster_from_arguments(args)
         device = load_bench_device(args.device)
         settings = QUICK if args.quick else FULL
         if args.allan_duration is not None:
@@ -133,9 +141,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             result, topic = _live(args, device, settings)
             write_outputs(result, args.out, rostopic=topic)
         else:
-            write_outputs(_offline(args, device, settings), args.out)
-    except CharacterizationError as error:
+            write_outputs(_offline(args, device, settings, cluster), args.out)
+    except (ValueError, ClusterError) as error:
+        # CharacterizationError is a ValueError; a task's error on Dask is re-raised as itself, so the
+        # message is the one a single-process run prints.
         print(f"gyro_characterize: error: {error}", file=sys.stderr)
         return 2
+    except LiveRunError as error:
+        print(f"gyro_characterize: live run failed: {error}", file=sys.stderr)
+        return 1
     print(f"gyro_characterize: wrote {args.out}/datasheet.md, datasheet.json, imu.yaml and plots")
     return 0

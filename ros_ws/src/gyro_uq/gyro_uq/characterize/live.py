@@ -20,9 +20,11 @@ One lockstep step (the arithmetic is in :mod:`gyro_uq.characterize.live_plan`):
    truth that differs from the input sent is an error naming the stamps: nothing is lost silently.
 
 Stimuli beyond the rate are given through the node's parameters when it has them: ``turn_on_seed`` (a new
-power-on), ``temperature`` [K], and the linear acceleration in the Imu input (``input_source`` imu). A node
-without one of them cannot be given that stimulus (:attr:`LiveDeviceUnderTest.unavailable`); the
-datasheet marks those figures "not measured live" with the reason.
+power-on), ``temperature`` [K] (with ``temperature_source`` parameter), and the linear acceleration in the
+Imu input (``input_source`` imu). A node without one of them cannot be given that stimulus
+(:attr:`LiveDeviceUnderTest.unavailable`); the datasheet marks those figures "not measured live" with the
+reason. A lockstep failure raises :class:`~gyro_uq.characterize.errors.LiveRunError` (exit 1), a node not
+set up for the bench :class:`~gyro_uq.characterize.errors.CharacterizationError` (exit 2).
 """
 
 from __future__ import annotations
@@ -52,14 +54,14 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
 
 from gyro_sim.core.rate_profiles import ConstantRate, RateProfile
-from gyro_sim.core.resonators import GyroStateSpace, state_space
+from gyro_sim.core.resonators import GyroStateSpace
 from gyro_sim.device import Device, load_device
 from gyro_sim.messages import stamp_from_ns
 from gyro_sim.naming import IMU_DATA, IMU_DATA_RAW, RATE_INPUT, TRUTH_RATE, join_topic
 from gyro_uq.bag.cdr import extract_imu_rate_valid, extract_stamped_z
 from gyro_uq.characterize.bench_device import BenchRecord
-from gyro_uq.characterize.device_under_test import bench_population, settling_time_of
-from gyro_uq.characterize.errors import CharacterizationError
+from gyro_uq.characterize.device_under_test import settling_time_of, specified_state_space
+from gyro_uq.characterize.errors import CharacterizationError, LiveRunError
 from gyro_uq.characterize.live_plan import (
     SampleGrid,
     describe_stamps,
@@ -87,7 +89,7 @@ _REQUIRED = (
     "instances",
     "first_instance",
 )
-_OPTIONAL = ("device", "turn_on_seed", "temperature")
+_OPTIONAL = ("device", "axes", "turn_on_seed", "temperature", "temperature_source")
 _LIVE_INPUTS = ("vector3_stamped", "imu")
 _RECEIVE_DEPTH = 10_000  # the bench's subscription history [messages]: far above one step's samples
 _CLOCK_RETRY_S = 0.5  # re-publish /clock (best effort in the node) after this long without progress
@@ -208,8 +210,7 @@ class LiveDeviceUnderTest:
         except BaseException:
             self.close()
             raise
-        population = bench_population(device)
-        self._state_space = state_space(population.model, count=None, **population.parameters)
+        self._state_space, population = specified_state_space(device)
         self._settling_time = settling_time_of(population, device.demodulator_bandwidth)
         self._settled = False
         self._temperature: float | None = self.parameters.get("temperature")
@@ -273,10 +274,10 @@ class LiveDeviceUnderTest:
 
     def _call(self, future: Future, what: str) -> Any:
         if not self._spin_until(future.done, self.timeout):
-            raise CharacterizationError(f"the node {self.target.node} did not answer {what} within {self.timeout:g} s")
+            raise LiveRunError(f"the node {self.target.node} did not answer {what} within {self.timeout:g} s")
         result = future.result()
         if result is None:
-            raise CharacterizationError(f"the node {self.target.node} failed to answer {what}: {future.exception()}")
+            raise LiveRunError(f"the node {self.target.node} failed to answer {what}: {future.exception()}")
         return result
 
     def _client(self, srv_type: type, name: str) -> Client:
@@ -315,6 +316,11 @@ class LiveDeviceUnderTest:
             raise CharacterizationError(
                 f"the node {node} has use_sim_time false: the live bench drives the node's time on /clock; "
                 "start it with -p use_sim_time:=true"
+            )
+        if p.get("axes", "z") != "z":
+            raise CharacterizationError(
+                f"the node {node} has axes {p['axes']!r}: the live bench characterises single-axis devices; "
+                "start it with -p axes:=z"
             )
         if p["input_source"] not in _LIVE_INPUTS:
             raise CharacterizationError(
@@ -471,7 +477,7 @@ class LiveDeviceUnderTest:
         deadline = time.monotonic() + self.timeout
         while self._grid is None:
             if time.monotonic() > deadline:
-                raise CharacterizationError(
+                raise LiveRunError(
                     f"the node {self.target.node} published no {self.target.topic(IMU_DATA)} within "
                     f"{self.timeout:g} s of /clock running from {describe_stamps([start])}"
                 )
@@ -497,6 +503,8 @@ class LiveDeviceUnderTest:
         axis = str(self.parameters["input_axis"])
         for stamp, rate in zip(stamps.tolist(), rates.tolist(), strict=True):
             if self._input_type is Imu:
+                # The node interpolates the acceleration of the samples that carry one (REP-145: covariance[0]
+                # not −1): every sample carries the record's, zero without a tumble, as offline.
                 msg = Imu()
                 msg.orientation_covariance[0] = -1.0
                 setattr(msg.angular_velocity, axis, rate)
@@ -534,7 +542,7 @@ class LiveDeviceUnderTest:
                 return answers[0] >= batch
 
             if not self._wait(answered, self.timeout):
-                raise CharacterizationError(
+                raise LiveRunError(
                     f"the node {self.target.node} answered {answers[0]} of {batch} get_parameter_types requests within "
                     f"{self.timeout:g} s (the barrier that makes sure it has taken the input samples before the "
                     "clock moves)"
@@ -564,17 +572,17 @@ class LiveDeviceUnderTest:
             slots, on_grid = grid.slots_of(stamps)
             strange = stamps[~on_grid | (slots < first_slot) | (slots >= first_slot + count)]
             if strange.size:
-                raise CharacterizationError(
+                raise LiveRunError(
                     f"{topic} brought stamps {describe_stamps(strange)} outside the samples due "
                     f"({describe_stamps(wanted)}): another clock or bench drives the node {self.target.node}"
                 )
             index = slots - first_slot
             if np.unique(index).size != index.size:
-                raise CharacterizationError(f"{topic} brought a stamp twice among {describe_stamps(stamps)}")
+                raise LiveRunError(f"{topic} brought a stamp twice among {describe_stamps(stamps)}")
             present = np.zeros(count, dtype=bool)
             present[index] = True
             if not present.all():
-                raise CharacterizationError(
+                raise LiveRunError(
                     f"{topic}: no sample for stamps {describe_stamps(wanted[~present])} within {self.timeout:g} s "
                     f"after /clock reached {describe_stamps([self._clock_ns])}; a missing sample is an error (is the "
                     f"node overloaded, shedding {IMU_DATA_RAW}, or driven by another clock? see its /diagnostics)"
@@ -582,7 +590,7 @@ class LiveDeviceUnderTest:
             if name == IMU_DATA:
                 valid = extract_imu_rate_valid(taken)
                 if not valid.all():
-                    raise CharacterizationError(
+                    raise LiveRunError(
                         f"{topic}: the node marked the samples at {describe_stamps(stamps[~valid])} invalid "
                         "(an instance reset after a non-finite state; see its /diagnostics)"
                     )
@@ -593,7 +601,7 @@ class LiveDeviceUnderTest:
             expected, tolerance = check_truth
             off = np.abs(values[TRUTH_RATE] - expected) > tolerance
             if off.any():
-                raise CharacterizationError(
+                raise LiveRunError(
                     f"the node {self.target.node} simulated the samples at {describe_stamps(wanted[off])} with an "
                     f"input other than the one sent (largest difference "
                     f"{float(np.max(np.abs(values[TRUTH_RATE] - expected)[off])):.3g} rad/s): input samples reached it "
@@ -673,6 +681,11 @@ class LiveDeviceUnderTest:
         for name in ("turn_on_seed", "temperature"):
             if name not in self.parameters:
                 missing[name] = f"not measured live: the node has no {name} parameter"
+        if "temperature" not in missing and self.parameters.get("temperature_source", "parameter") != "parameter":
+            missing["temperature"] = (
+                f"not measured live: the node's temperature_source is {self.parameters['temperature_source']} "
+                "(the bench sets the temperature parameter; start it with temperature_source parameter)"
+            )
         if self.parameters["input_source"] != "imu":
             missing["acceleration"] = (
                 f"not measured live: the node's input_source is {self.parameters['input_source']}, which carries "

@@ -1,4 +1,11 @@
-"""The whole characterisation of one part: every procedure, the datasheet figures, the files and plots."""
+"""The whole characterisation of one part: every procedure, the datasheet figures, the files and plots.
+
+The procedures run on instance ranges of the population (:mod:`gyro_uq.characterize.ranges`), in process
+or on Dask (:class:`gyro_uq.parallel.ClusterSettings`); the datasheet rows are built here from the merged
+per-device results, so a seed gives the same rows, to the last bit, however the devices were split.
+:func:`characterize_device` runs the procedures on one :class:`~gyro_uq.characterize.bench_device.BenchDevice`
+instead (the live bench's node), skipping those whose stimulus the device cannot take.
+"""
 
 from __future__ import annotations
 
@@ -18,10 +25,13 @@ from gyro_uq.characterize.bandwidth import BandwidthResult, plot_bandwidth, run_
 from gyro_uq.characterize.bench_device import BenchDevice
 from gyro_uq.characterize.bias import BiasResult, plot_bias, run_bias
 from gyro_uq.characterize.datasheet import write_datasheet_json, write_datasheet_markdown, write_kalibr
-from gyro_uq.characterize.device_under_test import DeviceUnderTest
+from gyro_uq.characterize.errors import CharacterizationError
 from gyro_uq.characterize.figures import Figure, FigureSummary, not_measured, summarize
+from gyro_uq.characterize.ranges import measure_population
 from gyro_uq.characterize.scale_factor import ScaleFactorResult, plot_scale_factor, run_scale_factor
+from gyro_uq.characterize.settings import FULL, QUICK, Settings
 from gyro_uq.characterize.temperature import TemperatureResult, plot_temperature, run_temperature
+from gyro_uq.parallel import ClusterSettings, RangeExecutor
 
 __all__ = [
     "COMPOSITION",
@@ -36,9 +46,9 @@ __all__ = [
 ]
 
 COMPOSITION = (
-    "Device composed as GyroSimulator (resonator physics, white noise N, demodulation) plus ErrorModel "
-    "(IEEE 952 terms, temperature and g terms, clipping, LSB) added to its output, until the simulator "
-    "integrates the error model; the thesis' exponential drift is off."
+    "The part as the node emulates it (gyro_sim.core.part.GyroPart): resonator physics with white noise N, "
+    "the IEEE 952 terms, temperature and g terms added to the rate the resonator feels, demodulation, "
+    "then clipping and the LSB; the thesis' exponential drift is off."
 )
 _DEG = 180.0 / math.pi
 STIMULUS_FIGURES: Mapping[str, tuple[str, ...]] = {
@@ -47,40 +57,6 @@ STIMULUS_FIGURES: Mapping[str, tuple[str, ...]] = {
     "temperature": ("bias_temperature_coefficient", "scale_factor_temperature_coefficient"),
 }
 """The datasheet figures that need each stimulus of :data:`~gyro_uq.characterize.bench_device.STIMULI`."""
-
-
-@dataclasses.dataclass(frozen=True)
-class Settings:
-    """Record lengths and table sizes of the procedures (seconds, counts)."""
-
-    allan_duration: float
-    tau_max: float | None
-    table_points: int
-    table_dwell: float
-    sweep_points: int
-    bias_duration: float
-    turn_on_starts: int
-    turn_on_duration: float
-    tumble_dwell: float
-    temperature_steps: tuple[float, ...]
-    temperature_dwell: float
-
-    def samples(self, output_rate: float, settle: float) -> int:
-        """Rough count of output samples all procedures run (for the progress bar)."""
-        seconds = (
-            self.allan_duration
-            + self.table_points * (settle + self.table_dwell)
-            + (self.sweep_points + 5) * (settle + 10.0)
-            + self.bias_duration
-            + self.turn_on_starts * self.turn_on_duration
-            + 6 * self.tumble_dwell
-            + 3 * len(self.temperature_steps) * (settle + self.temperature_dwell)
-        )
-        return round(seconds * output_rate)
-
-
-FULL = Settings(7200.0, None, 21, 10.0, 12, 600.0, 10, 30.0, 30.0, (-30.0, -15.0, 0.0, 15.0, 30.0), 10.0)
-QUICK = Settings(1200.0, None, 11, 5.0, 8, 60.0, 5, 10.0, 10.0, (-20.0, 0.0, 20.0), 5.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -115,11 +91,41 @@ def characterize(
     devices: int = 1,
     seed: int = 0,
     settings: Settings = FULL,
-    progress: Callable[[int], None] | None = None,
+    progress: Callable[[int], object] | None = None,
+    *,
+    cluster: ClusterSettings | None = None,
+    say: Callable[[str], object] | None = None,
 ) -> Characterization:
-    """Run every procedure on N devices of ``device`` (offline, the physics core) and build the datasheet rows."""
+    """Run every procedure on N devices of ``device`` and build the datasheet rows.
+
+    Parameters
+    ----------
+    device : Device
+        The part.
+    devices : int
+        Number of devices N (instances 0 … N − 1 of ``seed``), >= 1.
+    seed : int
+        Population seed, >= 0.
+    settings : Settings
+        Record lengths and table sizes (:data:`FULL`, :data:`QUICK`).
+    progress : callable, optional
+        Called with device-samples done (output samples × devices), about
+        ``settings.samples(output_rate, 0.2) · N`` in all.
+    cluster : ClusterSettings, optional
+        Where the instance ranges run: in process (default, one range), a LocalCluster or an existing
+        Dask scheduler. It never changes a result.
+    say : callable, optional
+        Where a cluster's address and dashboard are reported (default: stderr).
+    """
+    if int(devices) != devices or devices < 1:
+        raise CharacterizationError(f"devices={devices!r}; allowed: a whole number >= 1")
     check_record(settings.allan_duration, settings.tau_max or settings.allan_duration / 3.0)
-    return characterize_device(DeviceUnderTest(device, devices, seed), settings, seed=seed, progress=progress)
+    with RangeExecutor(cluster, say=say) as executor:
+        m = measure_population(executor, device, int(devices), seed, settings, progress)
+    allan, table, sweep, bias = m.allan, m.scale_factor, m.bandwidth, m.bias
+    tumble, thermal = m.acceleration, m.temperature
+    rows = [summarize(f) for f in _figures(device, allan, table, bias, sweep, tumble, thermal, settings.turn_on_starts)]
+    return Characterization(device, devices, seed, settings, allan, table, bias, sweep, tumble, thermal, rows)
 
 
 def characterize_device(
@@ -132,10 +138,11 @@ def characterize_device(
     composition: str = COMPOSITION,
     context: Mapping[str, Any] | None = None,
 ) -> Characterization:
-    """Run every procedure the device can be given on ``dut`` and build the datasheet rows.
+    """Run every procedure the device can be given on ``dut`` (one range, in process) and build the rows.
 
     A stimulus in ``dut.unavailable`` skips its procedure (the turn-on starts, the tumble, the temperature
-    steps); its figures are rows with status "not measured" and the reason, never values.
+    steps); its figures are rows with status "not measured" and the reason, never values. The sweep's
+    refinement bracket is these devices' own (no population to decide it).
     """
     check_record(settings.allan_duration, settings.tau_max or settings.allan_duration / 3.0)
     unmeasured = dict(dut.unavailable)
