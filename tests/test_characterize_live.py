@@ -33,9 +33,11 @@ from gyro_sim.rate_input import TimestampedRateBuffer
 from gyro_sim.realtime import SampleClock
 from gyro_uq.bag.cdr import extract_imu_rate_valid
 from gyro_uq.characterize.cli import main
-from gyro_uq.characterize.device_under_test import load_bench_device
+from gyro_uq.characterize.device_under_test import DeviceUnderTest, load_bench_device
+from gyro_uq.characterize.live import LiveDeviceUnderTest
 from gyro_uq.characterize.live_plan import SampleGrid, describe_stamps, expected_truth, plan_inputs
 from gyro_uq.characterize.runner import QUICK, characterize
+from gyro_uq.characterize.temperature import run_temperature
 
 NODE = [str(Path(sys.executable).parent / "gyro_sim_node")]
 DISCOVERY = 60.0  # s: a first node start on a cold kernel cache compiles its map layout (tests/test_node_integration)
@@ -260,3 +262,54 @@ def test_live_with_a_namespace_nobody_publishes_exits_2_naming_it_and_those_that
     assert code == 2, err
     assert "/gyro_404/imu/data" in err and "namespaces that publish imu/data: ['/']" in err, err
     assert elapsed < 10.0
+
+
+THERMAL_DEVICE = """device: {name: thesis-200Hz-thermal, model: mass_spring, source: "thesis device at 200 Hz"}
+gyroscope:
+  rate_noise_density: 0.001 rad/s/sqrt(Hz)
+  bias_temperature_coefficient: 0.01 deg/s/K
+  scale_factor_temperature_coefficient: 100 ppm/K
+  bandwidth: 50 Hz
+  range: 2000 deg/s
+  output_rate: 200 Hz
+"""
+
+
+@pytest.mark.dds
+def test_live_temperature_steps_reach_a_node_in_a_namespace_and_agree_with_offline(tmp_path: Path) -> None:
+    """A second node in /thermal (vector3_stamped, temperature_source parameter): the steps are measured live.
+
+    The bench sets the node's temperature [K] for each step; the coefficients agree with the offline run's
+    within their combined 95 % half-widths. The tumble cannot be given (vector3_stamped) and is reported so.
+    Power: a temperature that did not reach the node reads coefficients of 0 against 0.01 °/s/K (7 of its
+    half-widths) and 100 ppm/K (over 50); a temperature in another unit would put the middle step hundreds of
+    kelvin from T₀, which the slopes alone might not show but its bias does (2.7 °/s per 273 K against the
+    bound of 5 noise σ of a 2 s dwell mean, 0.2 °/s): the bias at T₀ is checked against the offline one.
+    """
+    device_file = tmp_path / "thermal.yaml"
+    device_file.write_text(THERMAL_DEVICE)
+    node_args = (
+        *("-p", f"device:={device_file}", "-r", "__ns:=/thermal", "-p", "use_sim_time:=true"),
+        *("-p", "input_source:=vector3_stamped", "-p", "temperature_source:=parameter", "-p", "decimation:=1"),
+        *("-p", "max_samples_per_tick:=100", "-p", "qos_depth:=1000"),
+    )
+    steps = (-20.0, 0.0, 20.0)
+    with running(NODE, *node_args):
+        assert _wait_until_published("/thermal/imu/data", DISCOVERY), "the node did not come up"
+        device = load_bench_device(str(device_file))
+        with LiveDeviceUnderTest(device, "thermal", timeout=DISCOVERY) as dut:
+            assert dut.target.node == "/thermal/gyro_sim"
+            assert set(dut.unavailable) == {"acceleration"}, dut.unavailable
+            assert "input_source is vector3_stamped" in dut.unavailable["acceleration"]
+            live = run_temperature(dut, steps, 2.0)
+    offline = run_temperature(DeviceUnderTest(device, 1, 0), steps, 2.0)
+    for value, half in (
+        ("bias_coefficient", "bias_coefficient_half_width"),
+        ("scale_factor_coefficient", "scale_factor_coefficient_half_width"),
+    ):
+        a, b = getattr(live, value)[0], getattr(offline, value)[0]
+        assert abs(a - b) <= math.hypot(getattr(live, half)[0], getattr(offline, half)[0]), (value, a, b)
+    assert live.bias_coefficient[0] > 0.5 * math.radians(0.01)
+    assert live.scale_factor_coefficient[0] > 0.5 * 100e-6
+    # The bias at T₀ (the middle step): the node's reference temperature is the device's, in kelvin.
+    assert abs(live.bias[0, 1] - offline.bias[0, 1]) < 5 * 0.001 / math.sqrt(2.0)

@@ -214,7 +214,6 @@ class LiveDeviceUnderTest:
         self._settling_time = settling_time_of(population, device.demodulator_bandwidth)
         self._settled = False
         self._temperature: float | None = self.parameters.get("temperature")
-        self._turn_on_seed: int | None = self.parameters.get("turn_on_seed")
 
     # ------------------------------------------------------------------------------------------ set-up
 
@@ -707,12 +706,14 @@ class LiveDeviceUnderTest:
             self.run(ConstantRate(0.0), self.settling_time)
 
     def power_on(self, turn_on_seed: int) -> None:
-        """A new power-on: set the node's ``turn_on_seed`` (the physics keeps running)."""
+        """A new power-on: set the node's ``turn_on_seed`` (the physics keeps running).
+
+        Set even when the node has that seed already, as offline every power-on restarts the error processes;
+        a node that re-powers only on a change continues them then (docs/characterize.md).
+        """
         if "turn_on_seed" not in self.parameters:
             raise CharacterizationError(self.unavailable["turn_on_seed"])
-        if self._turn_on_seed != int(turn_on_seed):
-            self._set("turn_on_seed", int(turn_on_seed))
-            self._turn_on_seed = int(turn_on_seed)
+        self._set("turn_on_seed", int(turn_on_seed))
 
     def run(
         self,
