@@ -131,3 +131,32 @@ def test_turn_on_seed_at_run_time_is_a_new_power_on() -> None:
     assert first[0] != second[0] and math.isfinite(second[0])
     emulator.apply(config.updated({"turn_on_seed": 0}))
     np.testing.assert_array_equal(emulator.part.errors.turn_on_bias, first)  # the same device, the same start
+
+
+def test_temperature_from_the_topic_moves_the_bias_and_bad_values_are_counted_and_dropped() -> None:
+    beta = 1e-3  # rad/s per K
+    config = settings(
+        temperature_source="topic",
+        rate_noise_density=0.0,
+        drift_coefficient=0.0,
+        rate_bias=0.0,
+        bias_temperature_coefficient=beta,
+        **{"profile.kind": "constant", "profile.value": 0.0},
+    )
+    emulator = GyroEmulator(config)
+    before = run(emulator, 200)
+    assert emulator.set_temperature(config.temperature + 10.0)
+    assert not emulator.set_temperature(float("nan")) and not emulator.set_temperature(-3.0)
+    assert emulator.dropped_temperatures == 2 and emulator.temperature == config.temperature + 10.0
+    after = [s for k in range(201, 601) for s in emulator.tick(NS + k * PERIOD)]
+    z0 = deserialize_message(before[-1].demodulated[0], Imu).angular_velocity.z
+    z1 = deserialize_message(after[-1].demodulated[0], Imu).angular_velocity.z
+    assert abs((z1 - z0) - beta * 10.0) < 1e-6
+
+
+def test_run_time_refusals_name_the_value() -> None:
+    config = settings()
+    with pytest.raises(ValueError, match="temperature"):
+        config.updated({"temperature": -5.0})
+    with pytest.raises(ValueError, match="turn_on_seed"):
+        config.updated({"turn_on_seed": -1})

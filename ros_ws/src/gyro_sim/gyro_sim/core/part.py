@@ -226,19 +226,15 @@ class GyroPart:
         self.rate_range = self.simulator.rate_range
         self.errors = ErrorModel(population.noise_keys, parameters, turn_on_seed=turn_on_seed, rate_range=rate_range)
         p = self.errors.parameters
+        # Which inputs the error model needs at all: a part without terms skips it (a node ticks at 200 Hz).
         self._errors_active = any(
             np.any(p[name] != 0.0)
-            for name in (
-                "bias_instability",
-                "rate_random_walk",
-                "bias_stddev",
-                "turn_on_bias_stddev",
-                "g_sensitivity_x",
-                "g_sensitivity_y",
-                "g_sensitivity_z",
-                "bias_temperature_coefficient",
-            )
+            for name in ("bias_instability", "rate_random_walk", "bias_stddev", "turn_on_bias_stddev")
         )
+        self._g_sensitive = any(np.any(p[f"g_sensitivity_{axis}"] != 0.0) for axis in "xyz")
+        self._bias_thermal = bool(np.any(p["bias_temperature_coefficient"] != 0.0))
+        self._scale_thermal = bool(np.any(p["scale_factor_temperature_coefficient"] != 0.0))
+        self._quantized = bool(np.any(p["quantization_step"] != 0.0))
         self.thermal = thermal or ResonatorThermalModel()
         self._thermal_physics = any(
             getattr(self.thermal, name) != 0.0
@@ -356,10 +352,12 @@ class GyroPart:
             self._retune(float(np.mean(temp)))
         sim_rate, sim_dot, omega = self._axis_inputs(rate, rate_dot, steps)
         error = None
-        if self._errors_active or acceleration is not None or temp is not None:
-            error = self.errors.advance(samples, 1.0 / sim.output_rate, acceleration=acceleration, temperature=temp)
+        accel = acceleration if self._g_sensitive else None
+        bias_temp = temp if self._bias_thermal else None
+        if self._errors_active or accel is not None or bias_temp is not None:
+            error = self.errors.advance(samples, 1.0 / sim.output_rate, acceleration=accel, temperature=bias_temp)
         scale = None
-        if temp is not None and np.any(self.errors.parameters["scale_factor_temperature_coefficient"] != 0.0):
+        if temp is not None and self._scale_thermal:
             scale = 1.0 + self.errors.scale_factor_error(temp, int(samples))
         wanted = tuple(name for name in ("rate", "raw_rate", "felt_rate") if name in outputs)
         out = sim.advance(
@@ -379,7 +377,11 @@ class GyroPart:
             if values is None:
                 published[name] = None
                 continue
-            staged, clipped = clip_and_quantize(values, lsb, self.rate_range)
+            if self._quantized:
+                staged, clipped = clip_and_quantize(values, lsb, self.rate_range)
+            else:
+                clipped = np.count_nonzero(np.abs(values) > self.rate_range, axis=1).astype(np.int64)
+                staged = np.clip(values, -self.rate_range, self.rate_range)
             if name == "rate":
                 saturated = clipped
             published[name] = staged.reshape(shape)

@@ -195,7 +195,9 @@ class GyroSimulator:
         assert blocks is not None
         blocks.set("x5", 1.0)  # (sin, cos) of the drive phase at t = 0 are (0, 1)
         blocks.set("scale", 1.0)
-        self._sensor_error_held: bool = False  # whether the kernel's error/scale rows hold an advance's values
+        # Whether the kernel's error / scale rows hold the last advance's values.
+        self._error_held: bool = False
+        self._scale_held: bool = False
         self._write_drift_noise()
         blocks.set("sf_re", self.ratio_scale_factor.real)
         blocks.set("sf_im", self.ratio_scale_factor.imag)
@@ -236,10 +238,7 @@ class GyroSimulator:
         """Instances whose state (resonator, oscillator, demodulator filter) holds a NaN or infinity, shape (N,)."""
         blocks = self._blocks
         assert blocks is not None
-        bad = np.zeros(self.count, dtype=bool)
-        for name in (*self._RESONATOR_ROWS, "x4", "x5", *self._FILTER_ROWS, *self._OUTPUT_ROWS):
-            bad |= ~np.isfinite(blocks.get(name))
-        return bad
+        return ~blocks.all_finite((*self._RESONATOR_ROWS, "x4", "x5", *self._FILTER_ROWS, *self._OUTPUT_ROWS))
 
     def reset_instances(self, instances: ArrayLike) -> None:
         """Return the selected instances to rest at the current time, the others untouched.
@@ -485,11 +484,13 @@ class GyroSimulator:
             self._check_carrier_resolution()
         error = self._per_sample("rate_error", rate_error, samples)
         scale = self._per_sample("rate_scale", rate_scale, samples)
-        if self._sensor_error_held and (error.shape[1] == 0 or scale.shape[1] == 0):
-            # An advance without them must not reuse the previous advance's last values.
+        # An advance without them must not reuse the previous advance's last values.
+        if self._error_held and error.shape[1] == 0:
             self._lanes.set("error", 0.0)
+        if self._scale_held and scale.shape[1] == 0:
             self._lanes.set("scale", 1.0)
-        self._sensor_error_held = error.shape[1] > 0 or scale.shape[1] > 0
+        self._error_held = error.shape[1] > 0
+        self._scale_held = scale.shape[1] > 0
         if self.parameter_drift:
             parts = []
             done = 0

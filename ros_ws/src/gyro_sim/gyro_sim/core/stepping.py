@@ -20,6 +20,7 @@ counter-based (:mod:`gyro_sim.core.random_streams`), so it too is independent of
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib.util
 import os
@@ -98,8 +99,10 @@ class MapLayout:
     def term_degrees(self) -> tuple[int, ...]:
         return (self.degree, self.degree, *(min(self.degree, d) for d in self.shape_degrees))
 
-    @property
+    @functools.cached_property
     def entries(self) -> tuple[tuple[int, int, int, int], ...]:
+        # Cached: the kernel's row offsets are read at every advance (health checks), and building the
+        # list costs milliseconds.
         out = []
         for term, degree in enumerate(self.term_degrees):
             for power in range(degree + 1):
@@ -115,7 +118,7 @@ class MapLayout:
     def map_start(self) -> int:
         return len(_FIXED_ROWS)
 
-    @property
+    @functools.cached_property
     def rows(self) -> int:
         return len(_FIXED_ROWS) + len(self.entries)
 
@@ -183,6 +186,11 @@ class LaneBlocks:
     def get(self, name: str) -> NDArray[np.float64]:
         """Row ``name`` for the N instances (a copy)."""
         return self._rows()[:, ROWS[name], :].reshape(-1)[: self.count].copy()
+
+    def all_finite(self, names: tuple[str, ...]) -> NDArray[np.bool_]:
+        """Whether rows ``names`` are all finite, per instance, shape (N,) (one pass over the fixed rows)."""
+        rows = self._rows()[:, [ROWS[name] for name in names], :]  # (blocks, R, lanes)
+        return np.isfinite(rows).all(axis=1).reshape(-1)[: self.count]
 
     def set(self, name: str, values: ArrayLike) -> None:
         """Set row ``name`` to ``values`` (scalar or shape (N,)); padding lanes copy instance 0."""
