@@ -239,6 +239,7 @@ TINY = dataclasses.replace(
     turn_on_duration=2.0,
     tumble_dwell=2.0,
     temperature_dwell=1.0,
+    cross_axis_dwell=1.0,
 )
 
 

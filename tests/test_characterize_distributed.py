@@ -7,7 +7,8 @@ whole population in this process, the bench as it ran before it was split. Equal
 datasheet.json/.md and imu.yaml, or of every array's bytes; each test says what defect it catches.
 
 Settings: ``--quick --allan-duration 30`` (the shortest static record the Allan check accepts with the
-default τ range: 13 octave points from 0.1 s to 10 s), 3 devices, so ranges of 1 and 2 are uneven.
+default τ range: 13 octave points from 0.1 s to 10 s), 3 devices, so ranges of 1 and 2 are uneven; the
+cross-axis dwell 2 s, and the device adis16495 with a triad misalignment of 2 mrad.
 """
 
 from __future__ import annotations
@@ -32,8 +33,10 @@ from gyro_uq.characterize.ranges import measure_population, measure_range, merge
 from gyro_uq.characterize.runner import QUICK, characterize, write_outputs
 from gyro_uq.parallel import ClusterSettings, InstanceRange, RangeExecutor
 
-DEVICE = load_bench_device("adis16495")
-SETTINGS = dataclasses.replace(QUICK, allan_duration=30.0)
+# With a triad misalignment, so that the cross-axis test's per-device matrices are draws that a range
+# drawing the wrong devices would change (the preset has none).
+DEVICE = dataclasses.replace(load_bench_device("adis16495"), misalignment_stddev=0.002)
+SETTINGS = dataclasses.replace(QUICK, allan_duration=30.0, cross_axis_dwell=2.0)
 SEED = 4
 # The procedures' smallest tables and records, for the tests that measure ranges one by one.
 TINY = dataclasses.replace(
@@ -46,6 +49,7 @@ TINY = dataclasses.replace(
     turn_on_duration=2.0,
     tumble_dwell=2.0,
     temperature_dwell=1.0,
+    cross_axis_dwell=1.0,
 )
 FILES = ("datasheet.json", "datasheet.md", "imu.yaml")
 

@@ -26,6 +26,9 @@ _EPILOG = """procedures (each writes a plot; the figures go into datasheet.md/.j
                model's rate_response.
   tumble       static ±1 g along x, y, z: g-sensitivity.
   temperature  temperature steps: bias and scale-factor temperature coefficients.
+  cross-axis   the devices as triads: rest, then ±10 % FS about x, y, z in turn; response matrix G and
+               cross-axis sensitivity C[b,a] = G[b,a]/G[b,b]; largest |C| at most the misalignment's 3σ
+               envelope, RMS of the drawn part against misalignment_stddev; matrices in datasheet.json.
 outputs: DIR/datasheet.md, datasheet.json, imu.yaml (Kalibr), *.png; with --devices N the population's
 mean, std and 95 % interval of every figure. Offline output is reproducible bit for bit for a seed.
 cluster: --workers N measures the devices in instance ranges on N local Dask worker processes

@@ -37,23 +37,37 @@ def write_datasheet_markdown(path: Path, header: Mapping[str, Any], rows: Sequen
     lines.append("|---|---|---|---|" + ("---|" if devices > 1 else "") + "---|---|---|---|")
     for row in rows:
         std = f" {_number(row.std)} |" if devices > 1 else ""
+        specified = _number(row.specified)
+        if row.comparison == "at_most" and row.specified is not None:
+            specified = f"≤ {specified}"
         lines.append(
-            f"| {row.label} | {row.unit} | {_number(row.specified)} | {_number(row.mean)} |{std} "
+            f"| {row.label} | {row.unit} | {specified} | {_number(row.mean)} |{std} "
             f"±{_number(row.uncertainty)} | {_number(row.tolerance)} | {row.status} | {row.note} |"
         )
     lines += [
         "",
         "Result: pass = within tolerance with an uncertainty below it; fail = beyond tolerance plus "
-        "uncertainty; inconclusive = the record cannot decide; report = nothing specified.",
+        "uncertainty; inconclusive = the record cannot decide; report = nothing specified. A bound (≤ s): "
+        "pass = measured + uncertainty ≤ s, fail = measured − uncertainty > s.",
         "",
     ]
     path.write_text("\n".join(lines), encoding="utf-8")
     return path
 
 
-def write_datasheet_json(path: Path, header: Mapping[str, Any], rows: Sequence[FigureSummary]) -> Path:
-    """Every figure with its per-device values; no wall-clock data, so a seed gives the same bytes."""
+def write_datasheet_json(
+    path: Path,
+    header: Mapping[str, Any],
+    rows: Sequence[FigureSummary],
+    matrices: Mapping[str, Any] | None = None,
+) -> Path:
+    """Every figure with its per-device values; no wall-clock data, so a seed gives the same bytes.
+
+    ``matrices`` (JSON-ready, e.g. the per-device cross-axis matrices) goes under the key ``"matrices"``.
+    """
     data = {**header, "figures": {row.key: {k: v for k, v in vars(row).items() if k != "key"} for row in rows}}
+    if matrices is not None:
+        data["matrices"] = dict(matrices)
     path.write_text(json.dumps(data, indent=1, sort_keys=True, allow_nan=True) + "\n", encoding="utf-8")
     return path
 

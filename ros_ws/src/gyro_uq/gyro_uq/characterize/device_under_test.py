@@ -102,6 +102,7 @@ class DeviceUnderTest:
         self.device = device
         self.devices = int(devices)
         self.seed = int(seed)
+        self.first_instance = int(first_instance)
         self.part = build_part(
             device,
             self.devices,

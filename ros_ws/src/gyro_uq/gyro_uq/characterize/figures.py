@@ -1,12 +1,28 @@
 """Datasheet figures: a measured quantity of D devices beside its specified value, and the pass/fail rule.
 
 Comparison (the conformance rule of a lab's test report, with the 95 % uncertainty U of the measured
-value: for one device its procedure's interval, for a population the t-interval of the mean):
+value: for one device its procedure's interval, for a population the t-interval of the mean). A figure is
+compared in one of two kinds (:attr:`Figure.comparison`):
+
+``"within"`` (a nominal value with a tolerance):
 
 - **pass**: |measured − specified| <= tolerance and U <= tolerance;
 - **fail**: |measured − specified| > tolerance + U (the difference is beyond doubt);
 - **inconclusive**: otherwise (the record cannot test the figure to its tolerance);
 - **report**: nothing specified (or a zero specification with only a relative tolerance).
+
+``"at_most"`` (a limit: the specified value is an upper bound, no tolerance):
+
+- **pass**: measured + U <= bound (below the limit beyond doubt);
+- **fail**: measured − U > bound (above it beyond doubt);
+- **inconclusive**: otherwise;
+- **report**: no bound, or a bound of 0: a limit of nothing cannot be passed by a measurement with noise,
+  and a measured magnitude (such as a largest |element|) is biased above 0 by the noise, so it cannot be
+  failed honestly either.
+
+For a population "measured" is the mean over the devices, as for every other row; the note of an
+``"at_most"`` row counts the devices whose own value lies above the bound beyond their own U (the units a
+lab's acceptance test of each unit would reject).
 """
 
 from __future__ import annotations
@@ -18,7 +34,9 @@ import numpy as np
 import scipy.stats
 from numpy.typing import NDArray
 
-__all__ = ["Figure", "FigureSummary", "summarize"]
+__all__ = ["COMPARISONS", "Figure", "FigureSummary", "summarize"]
+
+COMPARISONS = ("within", "at_most")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,6 +57,9 @@ class Figure:
     absolute_tolerance : float
         Floor of the allowed difference [SI] (used when the specification is 0).
     note : str
+    comparison : {"within", "at_most"}
+        ``"within"``: ``specified`` is a nominal value, compared within the tolerance; ``"at_most"``:
+        ``specified`` is an upper bound, the tolerances must be left at None and 0 (module docstring).
     """
 
     key: str
@@ -51,11 +72,27 @@ class Figure:
     relative_tolerance: float | None = None
     absolute_tolerance: float = 0.0
     note: str = ""
+    comparison: str = "within"
+
+    def __post_init__(self) -> None:
+        if self.comparison not in COMPARISONS:
+            raise ValueError(f"figure {self.key!r}: comparison={self.comparison!r}; allowed: {list(COMPARISONS)}")
+        if self.comparison == "at_most" and (self.relative_tolerance is not None or self.absolute_tolerance != 0.0):
+            raise ValueError(
+                f"figure {self.key!r}: an 'at_most' bound has no tolerance (relative_tolerance="
+                f"{self.relative_tolerance!r}, absolute_tolerance={self.absolute_tolerance!r}); allowed: None and 0"
+            )
+        if self.comparison == "at_most" and not self.scale > 0.0:
+            # A negative unit factor would turn the upper bound into a lower one.
+            raise ValueError(f"figure {self.key!r}: an 'at_most' figure has scale={self.scale!r}; allowed: > 0")
 
 
 @dataclasses.dataclass(frozen=True)
 class FigureSummary:
-    """A figure in its datasheet unit: mean, std and 95 % interval over the devices, and the status."""
+    """A figure in its datasheet unit: mean, std and 95 % interval over the devices, and the status.
+
+    ``specified`` is the nominal value (``comparison`` "within") or the upper bound ("at_most").
+    """
 
     key: str
     label: str
@@ -70,6 +107,7 @@ class FigureSummary:
     status: str
     devices: list[float]
     note: str
+    comparison: str = "within"
 
 
 def summarize(figure: Figure) -> FigureSummary:
@@ -84,20 +122,19 @@ def summarize(figure: Figure) -> FigureSummary:
     else:
         uncertainty = float(halves[0])
     specified = None if figure.specified is None else figure.specified * figure.scale
+    note = figure.note
     tolerance = None
-    if specified is not None:
-        relative = 0.0 if figure.relative_tolerance is None else figure.relative_tolerance * abs(specified)
-        tolerance = max(relative, figure.absolute_tolerance * abs(figure.scale))
-    if specified is None or tolerance is None or tolerance == 0.0 or not math.isfinite(mean):
-        status = "report"
+    if figure.comparison == "at_most":
+        status = _at_most_status(mean, uncertainty, specified)
+        if status != "report":
+            assert specified is not None  # a bound was given
+            above = f"{int(np.count_nonzero(values - halves > specified))} of {count} devices above the bound"
+            note = f"{note}; {above}" if note else above
     else:
-        difference = abs(mean - specified)
-        if difference > tolerance + uncertainty:
-            status = "fail"
-        elif difference <= tolerance and uncertainty <= tolerance:
-            status = "pass"
-        else:
-            status = "inconclusive"
+        if specified is not None:
+            relative = 0.0 if figure.relative_tolerance is None else figure.relative_tolerance * abs(specified)
+            tolerance = max(relative, figure.absolute_tolerance * abs(figure.scale))
+        status = _within_status(mean, uncertainty, specified, tolerance)
     return FigureSummary(
         figure.key,
         figure.label,
@@ -111,5 +148,27 @@ def summarize(figure: Figure) -> FigureSummary:
         tolerance,
         status,
         [float(v) for v in values],
-        figure.note,
+        note,
+        figure.comparison,
     )
+
+
+def _within_status(mean: float, uncertainty: float, specified: float | None, tolerance: float | None) -> str:
+    if specified is None or tolerance is None or tolerance == 0.0 or not math.isfinite(mean):
+        return "report"
+    difference = abs(mean - specified)
+    if difference > tolerance + uncertainty:
+        return "fail"
+    if difference <= tolerance and uncertainty <= tolerance:
+        return "pass"
+    return "inconclusive"
+
+
+def _at_most_status(mean: float, uncertainty: float, bound: float | None) -> str:
+    if bound is None or bound == 0.0 or not math.isfinite(mean):
+        return "report"
+    if mean - uncertainty > bound:
+        return "fail"
+    if mean + uncertainty <= bound:
+        return "pass"
+    return "inconclusive"

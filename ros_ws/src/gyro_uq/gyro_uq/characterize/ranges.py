@@ -32,6 +32,7 @@ from gyro_uq.characterize.acceleration import AccelerationResult, run_accelerati
 from gyro_uq.characterize.allan_deviation import AllanResult, run_allan
 from gyro_uq.characterize.bandwidth import BandwidthResult, refinement_bracket, run_bandwidth
 from gyro_uq.characterize.bias import BiasResult, run_bias
+from gyro_uq.characterize.cross_axis import CrossAxisResult, run_cross_axis
 from gyro_uq.characterize.device_under_test import DeviceUnderTest
 from gyro_uq.characterize.scale_factor import ScaleFactorResult, run_scale_factor
 from gyro_uq.characterize.settings import Settings
@@ -49,6 +50,7 @@ _SHARED: dict[type, frozenset[str]] = {
     ScaleFactorResult: frozenset({"input_rate", "full_scale"}),
     BandwidthResult: frozenset({"frequency", "sweep_frequency", "bracket"}),
     TemperatureResult: frozenset({"temperature"}),
+    CrossAxisResult: frozenset({"input_rate"}),
 }
 
 
@@ -62,6 +64,7 @@ class Measurements:
     bias: BiasResult
     acceleration: AccelerationResult
     temperature: TemperatureResult
+    cross_axis: CrossAxisResult
 
 
 def measure_range(
@@ -107,7 +110,8 @@ def measure_range(
         bias = run_bias(dut, settings.bias_duration, settings.turn_on_starts, settings.turn_on_duration, progress=tick)
         tumble = run_acceleration(dut, settings.tumble_dwell, progress=tick)
         thermal = run_temperature(dut, settings.temperature_steps, settings.temperature_dwell, progress=tick)
-    return Measurements(allan, table, sweep, bias, tumble, thermal)
+        cross = run_cross_axis(dut, settings.cross_axis_dwell, progress=tick)
+    return Measurements(allan, table, sweep, bias, tumble, thermal, cross)
 
 
 def measure_population(

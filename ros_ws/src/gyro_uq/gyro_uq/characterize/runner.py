@@ -20,6 +20,12 @@ from gyro_uq.characterize.acceleration import AXES, AccelerationResult, plot_acc
 from gyro_uq.characterize.allan_deviation import AllanResult, check_record, plot_allan
 from gyro_uq.characterize.bandwidth import BandwidthResult, plot_bandwidth
 from gyro_uq.characterize.bias import BiasResult, plot_bias
+from gyro_uq.characterize.cross_axis import (
+    CrossAxisResult,
+    cross_axis_bound,
+    plot_cross_axis,
+    random_misalignment,
+)
 from gyro_uq.characterize.datasheet import write_datasheet_json, write_datasheet_markdown, write_kalibr
 from gyro_uq.characterize.errors import CharacterizationError
 from gyro_uq.characterize.figures import Figure, FigureSummary, summarize
@@ -29,12 +35,23 @@ from gyro_uq.characterize.settings import FULL, QUICK, Settings
 from gyro_uq.characterize.temperature import TemperatureResult, plot_temperature
 from gyro_uq.parallel import ClusterSettings, RangeExecutor
 
-__all__ = ["COMPOSITION", "FULL", "QUICK", "Characterization", "Settings", "characterize", "write_outputs"]
+__all__ = [
+    "COMPOSITION",
+    "FULL",
+    "QUICK",
+    "Characterization",
+    "Settings",
+    "characterize",
+    "cross_axis_figures",
+    "cross_axis_matrices",
+    "write_outputs",
+]
 
 COMPOSITION = (
     "The part as the node emulates it (gyro_sim.core.part.GyroPart): resonator physics with white noise N, "
     "the IEEE 952 terms, temperature and g terms added to the rate the resonator feels, demodulation, "
-    "then clipping and the LSB; the thesis' exponential drift is off."
+    "then clipping and the LSB; the thesis' exponential drift is off. The cross-axis test builds the same "
+    "part as triads (axes xyz: M·ω into the three axes, M = I + E the drawn misalignment matrix)."
 )
 _DEG = 180.0 / math.pi
 
@@ -53,6 +70,7 @@ class Characterization:
     bandwidth: BandwidthResult
     acceleration: AccelerationResult
     temperature: TemperatureResult
+    cross_axis: CrossAxisResult
     rows: list[FigureSummary]
 
 
@@ -93,9 +111,10 @@ def characterize(
     with RangeExecutor(cluster, say=say) as executor:
         m = measure_population(executor, device, int(devices), seed, settings, progress)
     allan, table, sweep, bias = m.allan, m.scale_factor, m.bandwidth, m.bias
-    tumble, thermal = m.acceleration, m.temperature
-    rows = [summarize(f) for f in _figures(device, allan, table, bias, sweep, tumble, thermal)]
-    return Characterization(device, devices, seed, settings, allan, table, bias, sweep, tumble, thermal, rows)
+    tumble, thermal, cross = m.acceleration, m.temperature, m.cross_axis
+    figures = _figures(device, allan, table, bias, sweep, tumble, thermal) + cross_axis_figures(device, cross)
+    rows = [summarize(f) for f in figures]
+    return Characterization(device, devices, seed, settings, allan, table, bias, sweep, tumble, thermal, cross, rows)
 
 
 def _figures(
@@ -252,12 +271,70 @@ def _figures(
     return figures
 
 
+def cross_axis_figures(device: Device, cross: CrossAxisResult) -> list[Figure]:
+    """The triads' datasheet rows: the largest cross-axis sensitivity against the part's envelope, and the RMS.
+
+    - largest |C[b, a]| over the six pairs per device [%], "at most" the part's 3σ envelope
+      (:func:`~gyro_uq.characterize.cross_axis.cross_axis_bound`; "report" for a part without misalignment);
+    - RMS over the six pairs of the drawn misalignment (C with the device file's systematic matrix taken
+      out: :func:`~gyro_uq.characterize.cross_axis.random_misalignment`) per device [mrad: small angles],
+      beside ``misalignment_stddev`` (report: the RMS of six draws scatters by 29 % per device and its
+      mean is 0.96 σ; the note gives √(mean square) over all devices).
+    """
+    largest, largest_half = cross.largest
+    random = random_misalignment(cross, device)
+    rms = np.sqrt(np.mean(random**2, axis=1))
+    pooled = math.sqrt(float(np.mean(random**2)))
+    bound = cross_axis_bound(device)
+    return [
+        Figure(
+            "cross_axis_sensitivity",
+            "cross-axis sensitivity (max over axis pairs)",
+            "%",
+            100.0,
+            bound,
+            largest,
+            largest_half,
+            note="bound: the misalignment's 3σ envelope" if bound else "no misalignment in the device file",
+            comparison="at_most",
+        ),
+        Figure(
+            "cross_axis_rms",
+            "misalignment RMS (off-diagonal, drawn part)",
+            "mrad",
+            1e3,
+            device.misalignment_stddev,
+            rms,
+            np.zeros_like(rms),
+            note=f"specified: misalignment_stddev; √(mean square) over devices {pooled * 1e3:.4g} mrad",
+        ),
+    ]
+
+
+def cross_axis_matrices(cross: CrossAxisResult) -> dict[str, object]:
+    """The cross-axis test's per-device matrices for datasheet.json (index [device][b][a], SI)."""
+    return {
+        "index": "[device][b][a]: output axis b (x, y, z), rotation axis a",
+        "input_rate": cross.input_rate,
+        "input_rate_unit": "rad/s",
+        "response": cross.response.tolist(),
+        "response_half_width": cross.response_half_width.tolist(),
+        "sensitivity": cross.sensitivity.tolist(),
+        "sensitivity_half_width": cross.sensitivity_half_width.tolist(),
+        "even_response": cross.even_response.tolist(),
+        "even_response_unit": "rad/s",
+        "rest": cross.rest.tolist(),
+        "rest_unit": "rad/s",
+    }
+
+
 def write_outputs(
     result: Characterization, out: Path, *, rostopic: str = "/imu/data", mode: str = "offline", plots: bool = True
 ) -> None:
     """datasheet.md, datasheet.json, imu.yaml and (unless ``plots`` is False) the PNG plots into ``out``.
 
-    The plots take most of the time of a short run (about 9 s for the six on a loaded 2-core machine).
+    The plots take most of the time of a short run (about 9 s for the six on a loaded 2-core machine;
+    cross_axis.png is the seventh).
     """
     out.mkdir(parents=True, exist_ok=True)
     device = result.device
@@ -272,7 +349,9 @@ def write_outputs(
         "composition": COMPOSITION,
     }
     write_datasheet_markdown(out / "datasheet.md", header, result.rows)
-    write_datasheet_json(out / "datasheet.json", header, result.rows)
+    write_datasheet_json(
+        out / "datasheet.json", header, result.rows, {"cross_axis": cross_axis_matrices(result.cross_axis)}
+    )
     write_kalibr(
         out / "imu.yaml",
         float(np.mean(result.allan.angle_random_walk.value)),
@@ -288,3 +367,4 @@ def write_outputs(
     plot_bandwidth(result.bandwidth, device.name, out / "bandwidth.png")
     plot_acceleration(result.acceleration, device.name, out / "acceleration.png")
     plot_temperature(result.temperature, device.name, out / "temperature.png")
+    plot_cross_axis(result.cross_axis, device, out / "cross_axis.png")
