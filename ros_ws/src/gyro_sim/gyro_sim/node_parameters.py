@@ -380,7 +380,7 @@ def _build_table() -> tuple[NodeParameter, ...]:
             "misalignment",
             (0.0,) * 9,
             "triads: the part's systematic cross-axis matrix E, row-major (rows: sensor axes x, y, z; "
-            "columns: input axes); a device senses (I + E + its draw)·ω",
+            "columns: input axes); a device senses (I + E + its draw)·ω (unused with axes z)",
         ),
     ]
     table.extend(_spread_parameter(name) for name in _uncertain_names())
@@ -771,12 +771,9 @@ class EmulatorSettings:
             raise ValueError(
                 f"misalignment={list(flat)} is not a small rotation; allowed: every element within ±{MAX_MISALIGNMENT}"
             )
+        # A device file's triad section sets these for every node; a single-axis device has no cross-axis
+        # matrix, so they are kept as given and used only with axes xyz.
         stddev = float(_number(checked, "misalignment_stddev"))
-        if axes == "z" and (stddev != 0.0 or any(flat)):
-            raise ValueError(
-                f"misalignment_stddev={stddev!r} / misalignment={list(flat)} apply to triads only; set axes to "
-                "xyz or leave them 0"
-            )
         errors = {name: float(_number(checked, name)) for name in ERROR_PARAMETER_NAMES}
         if errors["flicker_band_high"] <= errors["flicker_band_low"]:
             raise ValueError(

@@ -14,3 +14,5 @@ gyroscope:
   quantization_step: {value: 0.00000010 deg/s, source: "documented choice: 32-bit output, LSB negligible"}
   bandwidth: {value: 100 Hz, source: "documented choice"}
   output_rate: {value: 2000 Hz, source: "documented choice"}
+triad:
+  misalignment_stddev: {value: 0.5 mrad, source: "documented choice: axis-to-axis misalignment figure not seen (factory-aligned tactical IMU)"}

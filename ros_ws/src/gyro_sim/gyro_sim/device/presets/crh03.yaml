@@ -17,3 +17,5 @@ gyroscope:
   output_rate: {value: 200 Hz, source: "documented choice"}
 resonator:
   natural_frequency: {value: 14 kHz, source: "documented choice (ring n=2 mode, order of 10 kHz)"}
+triad:
+  misalignment_stddev: {value: 1 mrad, source: "documented choice: a single-axis part mounted in a triad; mounting spread"}

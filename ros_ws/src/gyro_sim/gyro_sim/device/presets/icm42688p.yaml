@@ -16,3 +16,5 @@ gyroscope:
   scale_factor_temperature_coefficient: {value: 200 ppm/K, source: "documented choice"}
   bandwidth: {value: 100 Hz, source: "documented choice"}
   output_rate: {value: 1000 Hz, source: "documented choice"}
+triad:
+  misalignment_stddev: {value: 5 mrad, source: "documented choice: consumer parts state cross-axis sensitivity of the order of ±1 %"}
