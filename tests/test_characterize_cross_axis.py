@@ -101,6 +101,8 @@ def test_zero_misalignment_gives_no_cross_axis_and_the_bias_cancels() -> None:
         base,
         drift_noise={**base.drift_noise, "rate_noise_density": 0.0},
         error_parameters={**base.error_parameters, "bias_instability": 0.0, "rate_random_walk": 0.0},
+        misalignment_stddev=0.0,
+        misalignment=None,
     )
     result = run_cross_axis(DeviceUnderTest(device, 2, SEED, first_instance=FIRST), 1.0)
     assert np.max(np.abs(result.sensitivity[:, OFF_DIAGONAL])) < 1e-5
