@@ -218,8 +218,8 @@ def test_live_datasheet_agrees_with_the_offline_one(live_node: None, device_file
     stamps moves the group delay by 5 ms, 28 % of it; an acceleration that did not reach the node reads a
     g-sensitivity of 0 against 1 °/s/g (± 0.03), a power-on that did not reach it a repeatability of about
     0.02 °/s against 1; a sample lost or an input that arrived late stops the run (exit 1) before any
-    figure is written. The temperature steps cannot be given to this node (temperature_source topic): their
-    rows must say so, with no value.
+    figure is written. The temperature steps cannot be given to this node (temperature_source topic), nor
+    the cross-axis test (a single-axis node): their rows must say so, with no value.
     """
     out = tmp_path / "live"
     quick = ["--quick", "--allan-duration", "30", "--timeout", str(DISCOVERY)]
@@ -243,10 +243,17 @@ def test_live_datasheet_agrees_with_the_offline_one(live_node: None, device_file
     turn_on = rows["turn_on_repeatability"]["mean"]
     assert abs(turn_on / offline["turn_on_repeatability"]["mean"] - 1.0) <= 0.10, (turn_on, offline)
     assert rows["angle_random_walk"]["status"] in ("pass", "inconclusive")
-    for key in ("bias_temperature_coefficient", "scale_factor_temperature_coefficient"):
+    reasons = {
+        "bias_temperature_coefficient": "the node's temperature_source is topic",
+        "scale_factor_temperature_coefficient": "the node's temperature_source is topic",
+        "cross_axis_sensitivity": "single-axis node",
+        "cross_axis_rms": "single-axis node",
+    }
+    for key, reason in reasons.items():
         row = rows[key]
         assert row["status"] == "not measured" and math.isnan(row["mean"]) and row["devices"] == [], row
-        assert row["note"].startswith("not measured live: the node's temperature_source is topic"), row
+        assert row["note"].startswith("not measured live: ") and reason in row["note"], row
+    assert "matrices" not in live  # no cross-axis matrices without the test
 
 
 @pytest.mark.dds
@@ -299,7 +306,7 @@ def test_live_temperature_steps_reach_a_node_in_a_namespace_and_agree_with_offli
         device = load_bench_device(str(device_file))
         with LiveDeviceUnderTest(device, "thermal", timeout=DISCOVERY) as dut:
             assert dut.target.node == "/thermal/gyro_sim"
-            assert set(dut.unavailable) == {"acceleration"}, dut.unavailable
+            assert set(dut.unavailable) == {"acceleration", "triad"}, dut.unavailable
             assert "input_source is vector3_stamped" in dut.unavailable["acceleration"]
             live = run_temperature(dut, steps, 2.0)
     offline = run_temperature(DeviceUnderTest(device, 1, 0), steps, 2.0)

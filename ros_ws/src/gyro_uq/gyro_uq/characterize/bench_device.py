@@ -26,8 +26,8 @@ from gyro_sim.device import Device
 
 __all__ = ["STIMULI", "BenchDevice", "BenchRecord"]
 
-STIMULI: Final = ("turn_on_seed", "acceleration", "temperature")
-"""Stimuli beyond the input rate: a new power-on, a linear acceleration, a temperature."""
+STIMULI: Final = ("turn_on_seed", "acceleration", "temperature", "triad")
+"""Stimuli beyond the input rate: a new power-on, a linear acceleration, a temperature, rates about x, y, z."""
 
 
 @dataclasses.dataclass(frozen=True)

@@ -685,6 +685,10 @@ class LiveDeviceUnderTest:
                 f"not measured live: the node's temperature_source is {self.parameters['temperature_source']} "
                 "(the bench sets the temperature parameter; start it with temperature_source parameter)"
             )
+        missing["triad"] = (
+            "not measured live: the live bench drives one axis of a single-axis node (axes z); the cross-axis "
+            "test needs rates about x, y and z into a triad"
+        )
         if self.parameters["input_source"] != "imu":
             missing["acceleration"] = (
                 f"not measured live: the node's input_source is {self.parameters['input_source']}, which carries "

@@ -24,7 +24,15 @@ from gyro_uq.characterize.allan_deviation import AllanResult, check_record, plot
 from gyro_uq.characterize.bandwidth import BandwidthResult, plot_bandwidth, run_bandwidth
 from gyro_uq.characterize.bench_device import BenchDevice
 from gyro_uq.characterize.bias import BiasResult, plot_bias, run_bias
+from gyro_uq.characterize.cross_axis import (
+    CrossAxisResult,
+    cross_axis_bound,
+    plot_cross_axis,
+    random_misalignment,
+    run_cross_axis,
+)
 from gyro_uq.characterize.datasheet import write_datasheet_json, write_datasheet_markdown, write_kalibr
+from gyro_uq.characterize.device_under_test import DeviceUnderTest
 from gyro_uq.characterize.errors import CharacterizationError
 from gyro_uq.characterize.figures import Figure, FigureSummary, not_measured, summarize
 from gyro_uq.characterize.ranges import measure_population
@@ -42,19 +50,23 @@ __all__ = [
     "Settings",
     "characterize",
     "characterize_device",
+    "cross_axis_figures",
+    "cross_axis_matrices",
     "write_outputs",
 ]
 
 COMPOSITION = (
     "The part as the node emulates it (gyro_sim.core.part.GyroPart): resonator physics with white noise N, "
     "the IEEE 952 terms, temperature and g terms added to the rate the resonator feels, demodulation, "
-    "then clipping and the LSB; the thesis' exponential drift is off."
+    "then clipping and the LSB; the thesis' exponential drift is off. The cross-axis test builds the same "
+    "part as triads (axes xyz: M·ω into the three axes, M = I + E the drawn misalignment matrix)."
 )
 _DEG = 180.0 / math.pi
 STIMULUS_FIGURES: Mapping[str, tuple[str, ...]] = {
     "turn_on_seed": ("turn_on_repeatability",),
     "acceleration": tuple(f"g_sensitivity_{axis}" for axis in AXES),
     "temperature": ("bias_temperature_coefficient", "scale_factor_temperature_coefficient"),
+    "triad": ("cross_axis_sensitivity", "cross_axis_rms"),
 }
 """The datasheet figures that need each stimulus of :data:`~gyro_uq.characterize.bench_device.STIMULI`."""
 
@@ -79,6 +91,7 @@ class Characterization:
     bandwidth: BandwidthResult
     acceleration: AccelerationResult | None
     temperature: TemperatureResult | None
+    cross_axis: CrossAxisResult | None
     rows: list[FigureSummary]
     mode: str = "offline"
     composition: str = COMPOSITION
@@ -123,9 +136,10 @@ def characterize(
     with RangeExecutor(cluster, say=say) as executor:
         m = measure_population(executor, device, int(devices), seed, settings, progress)
     allan, table, sweep, bias = m.allan, m.scale_factor, m.bandwidth, m.bias
-    tumble, thermal = m.acceleration, m.temperature
-    rows = [summarize(f) for f in _figures(device, allan, table, bias, sweep, tumble, thermal, settings.turn_on_starts)]
-    return Characterization(device, devices, seed, settings, allan, table, bias, sweep, tumble, thermal, rows)
+    tumble, thermal, cross = m.acceleration, m.temperature, m.cross_axis
+    figures = _figures(device, allan, table, bias, sweep, tumble, thermal, settings.turn_on_starts)
+    rows = [summarize(f) for f in figures + cross_axis_figures(device, cross)]
+    return Characterization(device, devices, seed, settings, allan, table, bias, sweep, tumble, thermal, cross, rows)
 
 
 def characterize_device(
@@ -141,11 +155,14 @@ def characterize_device(
     """Run every procedure the device can be given on ``dut`` (one range, in process) and build the rows.
 
     A stimulus in ``dut.unavailable`` skips its procedure (the turn-on starts, the tumble, the temperature
-    steps); its figures are rows with status "not measured" and the reason, never values. The sweep's
-    refinement bracket is these devices' own (no population to decide it).
+    steps, the cross-axis test on triads); its figures are rows with status "not measured" and the reason,
+    never values. The cross-axis test builds the offline part as triads, so only a :class:`DeviceUnderTest`
+    takes it. The sweep's refinement bracket is these devices' own (no population to decide it).
     """
     check_record(settings.allan_duration, settings.tau_max or settings.allan_duration / 3.0)
     unmeasured = dict(dut.unavailable)
+    if "triad" not in unmeasured and not isinstance(dut, DeviceUnderTest):
+        unmeasured["triad"] = "not measured: the cross-axis test builds the part as triads (the offline bench)"
     allan = run_allan(dut, settings.allan_duration, settings.tau_max, progress=progress)
     table = run_scale_factor(dut, settings.table_points, settings.table_dwell, progress=progress)
     sweep = run_bandwidth(dut, settings.sweep_points, progress=progress)
@@ -157,6 +174,11 @@ def characterize_device(
         if "temperature" in unmeasured
         else run_temperature(dut, settings.temperature_steps, settings.temperature_dwell, progress=progress)
     )
+    cross = (
+        run_cross_axis(dut, settings.cross_axis_dwell, progress=progress)
+        if isinstance(dut, DeviceUnderTest) and "triad" not in unmeasured
+        else None
+    )
     reasons = {
         key: unmeasured[stimulus]
         for stimulus, keys in STIMULUS_FIGURES.items()
@@ -164,6 +186,7 @@ def characterize_device(
         for key in keys
     }
     figures = _figures(dut.device, allan, table, bias, sweep, tumble, thermal, settings.turn_on_starts)
+    figures += cross_axis_figures(dut.device, cross)
     rows = [not_measured(f, reasons[f.key]) if f.key in reasons else summarize(f) for f in figures]
     return Characterization(
         dut.device,
@@ -176,6 +199,7 @@ def characterize_device(
         sweep,
         tumble,
         thermal,
+        cross,
         rows,
         mode,
         composition,
@@ -341,6 +365,69 @@ def _figures(
     return figures
 
 
+def cross_axis_figures(device: Device, cross: CrossAxisResult | None) -> list[Figure]:
+    """The triads' datasheet rows: the largest cross-axis sensitivity against the part's envelope, and the RMS.
+
+    ``cross`` None (the test not run): the same rows with NaN values, which the runner reports "not measured".
+
+    - largest |C[b, a]| over the six pairs per device [%], "at most" the part's 3σ envelope
+      (:func:`~gyro_uq.characterize.cross_axis.cross_axis_bound`; "report" for a part without misalignment);
+    - RMS over the six pairs of the drawn misalignment (C with the device file's systematic matrix taken
+      out: :func:`~gyro_uq.characterize.cross_axis.random_misalignment`) per device [mrad: small angles],
+      beside ``misalignment_stddev`` (report: the RMS of six draws scatters by 29 % per device and its
+      mean is 0.96 σ; the note gives √(mean square) over all devices).
+    """
+    bound = cross_axis_bound(device)
+    if cross is None:
+        nan = np.full(1, np.nan)
+        largest, largest_half, rms, pooled = nan, nan, nan, math.nan
+    else:
+        largest, largest_half = cross.largest
+        random = random_misalignment(cross, device)
+        rms = np.sqrt(np.mean(random**2, axis=1))
+        pooled = math.sqrt(float(np.mean(random**2)))
+    return [
+        Figure(
+            "cross_axis_sensitivity",
+            "cross-axis sensitivity (max over axis pairs)",
+            "%",
+            100.0,
+            bound,
+            largest,
+            largest_half,
+            note="bound: the misalignment's 3σ envelope" if bound else "no misalignment in the device file",
+            comparison="at_most",
+        ),
+        Figure(
+            "cross_axis_rms",
+            "misalignment RMS (off-diagonal, drawn part)",
+            "mrad",
+            1e3,
+            device.misalignment_stddev,
+            rms,
+            np.zeros_like(rms),
+            note=f"specified: misalignment_stddev; √(mean square) over devices {pooled * 1e3:.4g} mrad",
+        ),
+    ]
+
+
+def cross_axis_matrices(cross: CrossAxisResult) -> dict[str, object]:
+    """The cross-axis test's per-device matrices for datasheet.json (index [device][b][a], SI)."""
+    return {
+        "index": "[device][b][a]: output axis b (x, y, z), rotation axis a",
+        "input_rate": cross.input_rate,
+        "input_rate_unit": "rad/s",
+        "response": cross.response.tolist(),
+        "response_half_width": cross.response_half_width.tolist(),
+        "sensitivity": cross.sensitivity.tolist(),
+        "sensitivity_half_width": cross.sensitivity_half_width.tolist(),
+        "even_response": cross.even_response.tolist(),
+        "even_response_unit": "rad/s",
+        "rest": cross.rest.tolist(),
+        "rest_unit": "rad/s",
+    }
+
+
 def write_outputs(
     result: Characterization,
     out: Path,
@@ -352,7 +439,8 @@ def write_outputs(
     """datasheet.md, datasheet.json, imu.yaml and (unless ``plots`` is False) the PNG plots into ``out``.
 
     ``mode`` overrides the result's (``offline`` or ``live``) in the header. A procedure that was not run has
-    no plot. The plots take most of the time of a short run (about 9 s for the six on a loaded 2-core machine).
+    no plot. The plots take most of the time of a short run (about 9 s for the six on a loaded 2-core machine;
+    cross_axis.png is the seventh).
     """
     out.mkdir(parents=True, exist_ok=True)
     device = result.device
@@ -371,7 +459,8 @@ def write_outputs(
     if result.context:
         header["context"] = dict(result.context)
     write_datasheet_markdown(out / "datasheet.md", header, result.rows)
-    write_datasheet_json(out / "datasheet.json", header, result.rows)
+    matrices = None if result.cross_axis is None else {"cross_axis": cross_axis_matrices(result.cross_axis)}
+    write_datasheet_json(out / "datasheet.json", header, result.rows, matrices)
     write_kalibr(
         out / "imu.yaml",
         float(np.mean(result.allan.angle_random_walk.value)),
@@ -390,3 +479,5 @@ def write_outputs(
         plot_acceleration(result.acceleration, device.name, out / "acceleration.png")
     if result.temperature is not None:
         plot_temperature(result.temperature, device.name, out / "temperature.png")
+    if result.cross_axis is not None:
+        plot_cross_axis(result.cross_axis, device, out / "cross_axis.png")
