@@ -43,7 +43,8 @@ live mode (--live [--namespace NS]): the same procedures on a running gyro_sim n
   namespace publishing imu/data). --device is the specification the datasheet compares with. Figures
   whose stimulus the node cannot take are "not measured live" with the reason: turn-on (no turn_on_seed
   parameter), tumble (input_source not imu), temperature (no temperature parameter, or temperature_source
-  topic). A missing output sample or an input that reached the node late stops the run (exit 1).
+  topic), cross-axis (always: the node is single-axis). A missing output sample or an input that reached
+  the node late stops the run (exit 1). --timeout S: discovery and each lockstep step (default 5 s).
 exit codes: 0 done, 1 a live run that lost a sample, 2 bad input (unknown device, record too short, a
 bad value found in a task, an unreachable --scheduler, no node publishing imu/data in NS, a node not set
 up for the live bench)."""
