@@ -10,25 +10,40 @@ the error of each against a DOP853 reference (rtol 1e-10) computed in the same r
 ratios; memory per instance; and whether each target of the core issue is met. Throughput is the
 median over calls of 100 ms of output each (the machines are shared: the median ignores preempted calls).
 
-Usage: .venv/bin/python scripts/bench_core.py [--quick]
+"Every term on" (issue 11): a GyroPart (gyro_sim.device.build_part) of the ADIS16495 preset at 1 kHz whose
+device has every IEEE 952 term on (bias instability B, rate random walk K, a Gauss–Markov bias, turn-on
+bias, g-sensitivity under a constant 1 g, bias and scale-factor temperature coefficients under a constant
+35 °C input, quantization), against the same part with white noise alone, their calls interleaved in one
+loop so that both see the same machine; the slowdown is the ratio of their median call times (target:
+at most 1.2), with the quartiles of the per-pair ratios as its spread. One retune of the resonator (what a
+moving temperature costs per RETUNE_STEP) is timed at the same count.
+
+Usage: .venv/bin/python scripts/bench_core.py [--quick] [--error-model-only]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import gc
+import math
 import resource
 import time
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from gyro_sim.core.errors import ERROR_MODEL_SPECS, ResonatorThermalModel, resonator_parameters_at
 from gyro_sim.core.parameters import DriftNoiseParameters
+from gyro_sim.core.part import GyroPart
 from gyro_sim.core.population import Population, Uncertainty
 from gyro_sim.core.rate_profiles import ThesisRamp
 from gyro_sim.core.reference import rk4_fixed_step, solve_reference
 from gyro_sim.core.resonators import mass_spring_state_space
 from gyro_sim.core.simulator import GyroSimulator
+from gyro_sim.device import Device, load_device
+from gyro_sim.device.build import build_part
+from gyro_sim.device.units import G0
 
 W = 164536.0
 THESIS_END = 0.2
@@ -69,16 +84,139 @@ def throughput(
     return setup, (chunk / 1000.0) / float(np.median(walls)), per_instance, layout
 
 
+DEG = math.pi / 180.0
+ACCELERATION = np.array([0.0, 0.0, G0])  # m/s²: the part lies flat, 1 g along its sensing axis
+TEMPERATURE = 308.15  # K (35 °C): 10 K above the coefficients' reference temperature
+
+
+def error_model_devices() -> tuple[Device, Device]:
+    """(every IEEE 952 term on, white noise alone): the ADIS16495 preset at 1 kHz output.
+
+    The preset sets B, K, turn-on bias, g-sensitivity, both temperature coefficients and the LSB; it has no
+    Gauss–Markov bias, so one is added (σ 0.001 °/s, τc 300 s, the CRH03 preset's values). The white-noise
+    device keeps the preset's N and resonator and sets every other error term to its default (zero).
+    """
+    preset = load_device("adis16495")
+    every = dict(preset.error_parameters, bias_stddev=0.001 * DEG, bias_correlation_time=300.0)
+    on = [
+        name
+        for name in (
+            "bias_instability",
+            "rate_random_walk",
+            "turn_on_bias_stddev",
+            "g_sensitivity_z",
+            "bias_temperature_coefficient",
+            "scale_factor_temperature_coefficient",
+            "quantization_step",
+        )
+        if every[name] == 0.0
+    ]
+    if on:
+        raise ValueError(f"the adis16495 preset no longer sets {on}; choose values for them here")
+    white = {name: spec.default for name, spec in ERROR_MODEL_SPECS.items() if name != "rate_noise_density"}
+    none = ResonatorThermalModel()
+    return (
+        dataclasses.replace(preset, error_parameters=every, output_rate=1000.0, thermal=none),
+        dataclasses.replace(preset, error_parameters=white, output_rate=1000.0, thermal=none),
+    )
+
+
+def error_model_cost(count: int, min_wall: float) -> dict[str, float]:
+    """Every term on against white noise alone, calls interleaved; median call times and the ratio.
+
+    Returns the RTF of each (simulated time of a call over the median wall time of its calls), their
+    ratio of median call times, the quartiles of the per-pair ratios and of each RTF, the set-up time
+    of each part and the wall time of one resonator retune.
+    """
+    every, white = error_model_devices()
+    parts: dict[str, GyroPart] = {}
+    setup: dict[str, float] = {}
+    for label, device in (("white", white), ("every", every)):
+        start = time.perf_counter()
+        parts[label] = build_part(device, count, seed=1, uncertainties=UNCERTAIN)
+        setup[label] = time.perf_counter() - start
+    chunk = max(1, min(100, round(5e6 / count)))  # 100 ms of output per call at 1 kHz, as above
+    still = np.zeros(chunk)
+
+    def call(label: str) -> None:
+        if label == "every":
+            parts[label].advance(chunk, still, acceleration=ACCELERATION, temperature=TEMPERATURE, outputs=("rate",))
+        else:
+            parts[label].advance(chunk, still, outputs=("rate",))
+
+    call("white")  # JIT (or load the cached kernels)
+    call("every")
+    walls: dict[str, list[float]] = {"white": [], "every": []}
+    start = time.perf_counter()
+    while time.perf_counter() - start < min_wall or len(walls["every"]) < 7:
+        for label in ("white", "every"):
+            begin = time.perf_counter()
+            call(label)
+            walls[label].append(time.perf_counter() - begin)
+    white_walls, every_walls = np.array(walls["white"]), np.array(walls["every"])
+    simulated = chunk / 1000.0
+    part = parts["every"]
+    start = time.perf_counter()
+    part.simulator.retune(resonator_parameters_at(part.population, TEMPERATURE, part.thermal, part.differential))
+    retune = time.perf_counter() - start
+    out = {
+        "calls": float(white_walls.size),
+        "white_rtf": simulated / float(np.median(white_walls)),
+        "every_rtf": simulated / float(np.median(every_walls)),
+        "ratio": float(np.median(every_walls) / np.median(white_walls)),
+        "setup_white": setup["white"],
+        "setup_every": setup["every"],
+        "retune": retune,
+    }
+    for q in (25, 75):
+        out[f"ratio_q{q}"] = float(np.percentile(every_walls / white_walls, q))
+        # A long call is a low RTF: the RTF's lower quartile is the call time's upper quartile.
+        out[f"white_rtf_q{q}"] = simulated / float(np.percentile(white_walls, 100 - q))
+        out[f"every_rtf_q{q}"] = simulated / float(np.percentile(every_walls, 100 - q))
+    parts.clear()
+    gc.collect()
+    return out
+
+
 def amplitude(times: np.ndarray, signal: np.ndarray) -> float:
     basis = np.stack([np.cos(W * times), np.sin(W * times)], axis=1)
     coefficients, *_ = np.linalg.lstsq(basis, signal, rcond=None)
     return float(np.hypot(*coefficients))
 
 
+def report_error_model_cost(count: int, quick: bool) -> dict[str, float]:
+    """Print the every-term-on case (:func:`error_model_cost`) and return its figures."""
+    print(f"\n== every IEEE 952 term on against white noise alone: GyroPart, adis16495, 1 kHz, {count} instances")
+    print("   calls interleaved (white, every, white, ...); RTF from the median call, [quartiles]; rate only")
+    cost = error_model_cost(count, 10.0 if quick else 20.0)
+    for label, name in (("white noise alone", "white"), ("every term on", "every")):
+        print(
+            f"{label:>20}: RTF {cost[f'{name}_rtf']:>7.3g} [{cost[f'{name}_rtf_q25']:.3g}, "
+            f"{cost[f'{name}_rtf_q75']:.3g}]  set-up {cost[f'setup_{name}']:.1f} s"
+        )
+    print(
+        f"{'slowdown':>20}: {cost['ratio']:.2f} x (per-pair ratios, quartiles [{cost['ratio_q25']:.2f}, "
+        f"{cost['ratio_q75']:.2f}], {cost['calls']:.0f} pairs of calls)"
+    )
+    print(f"{'one retune':>20}: {cost['retune']:.2f} s (the resonator's step maps at a new temperature)")
+    return cost
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="smaller counts and shorter runs (about 2 minutes)")
+    parser.add_argument(
+        "--error-model-only",
+        action="store_true",
+        help="only the every-term-on case (10,000 instances; 1,000 with --quick)",
+    )
     args = parser.parse_args()
+    error_count = 1000 if args.quick else 10000
+    if args.error_model_only:
+        cost = report_error_model_cost(error_count, args.quick)
+        verdict = "met" if cost["ratio"] <= 1.2 else "NOT met"
+        print(f"\n  target: slowdown <= 1.2 at {error_count:,} instances: {verdict}")
+        return 0
     counts = [1, 100, 1000, 10000] if args.quick else [1, 100, 1000, 10000, 100000]
     carrier_counts = [1, 100, 500] if args.quick else [1, 100, 500, 1000]
     carrier_decimation = GyroSimulator.carrier_decimation(W, 1000.0, 16)
@@ -105,6 +243,8 @@ def main() -> int:
             row(count, f"carrier {samples_per_period}/period", decimation, None, 0.5)
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     print(f"peak resident memory of this process: {rss / 2**20:.0f} MiB")
+
+    cost = report_error_model_cost(error_count, args.quick)
 
     print("\n== accuracy on the thesis case (ramp to 2π rad/s, 0.2 s, 0.01 % mismatch): state at 0.2 s")
     ss = mass_spring_state_space(frequency_mismatch=1e-4)
@@ -168,15 +308,17 @@ def main() -> int:
     rk45_rtf = THESIS_END / rk45_wall
     error_ratio = rk45_error / exact["exact, 1 kHz steps"][0]
     print("\n== targets (all from this run)")
+    error_label = f"every term on, {error_count:,} instances: slowdown <= 1.2"
     checks = [
-        ("10,000 instances at 1 kHz >= 10x real time (rate)", results[("1 kHz", "rate", 10000)], 10.0),
-        ("100,000 instances at 1 kHz >= real time (rate)", results.get(("1 kHz", "rate", 100000), float("nan")), 1.0),
-        ("500 instances at carrier resolution >= real time", results[("carrier 16/period", "all", 500)], 1.0),
-        ("per-instance speed vs RK45 >= 1e5 (all outputs)", per_instance_rate / rk45_rtf, 1e5),
-        ("error 100x smaller than RK45", error_ratio, 100.0),
+        ("10,000 instances at 1 kHz >= 10x real time (rate)", results[("1 kHz", "rate", 10000)], 10.0, 1),
+        ("100,000 instances at 1 kHz >= real time (rate)", results.get(("1 kHz", "rate", 100000), math.nan), 1.0, 1),
+        ("500 instances at carrier resolution >= real time", results[("carrier 16/period", "all", 500)], 1.0, 1),
+        ("per-instance speed vs RK45 >= 1e5 (all outputs)", per_instance_rate / rk45_rtf, 1e5, 1),
+        ("error 100x smaller than RK45", error_ratio, 100.0, 1),
+        (error_label, cost["ratio"], 1.2, -1),
     ]
-    for label, value, target in checks:
-        verdict = "met" if value >= target else ("not measured" if np.isnan(value) else "NOT met")
+    for label, value, target, sign in checks:
+        verdict = "met" if sign * value >= sign * target else ("not measured" if np.isnan(value) else "NOT met")
         print(f"  {label:<56} measured {value:>10.3g}  target {target:>7.3g}  {verdict}")
     return 0
 
