@@ -31,7 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from gyro_sim.core.errors.flicker import FlickerDesign, flicker_design
 from gyro_sim.core.errors.output_stage import clip_and_quantize
-from gyro_sim.core.errors.processes import GaussMarkovCoefficients, advance_processes, gauss_markov_initial
+from gyro_sim.core.errors.processes import ErrorProcesses, GaussMarkovCoefficients, gauss_markov_initial
 from gyro_sim.core.errors.streams import start_keys
 from gyro_sim.core.errors.thermal import REFERENCE_TEMPERATURE
 from gyro_sim.core.parameters import DRIFT_NOISE_SPECS, ParameterSpec, check_count, check_range
@@ -125,6 +125,17 @@ ERROR_MODEL_SPECS: Mapping[str, ParameterSpec] = {
 _BAND = ("flicker_band_low", "flicker_band_high")
 
 
+def _held(values: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A per-sample input (T,) that holds one value over the call as that value, shape (1,); else unchanged.
+
+    The terms it drives are then one column per instance instead of an (N, T) array: the same numbers
+    (each element is computed from the same operands), at a fraction of the memory traffic.
+    """
+    if values.ndim == 1 and values.size > 1 and np.all(values == values[0]):
+        return values[:1]
+    return values
+
+
 @dataclasses.dataclass(frozen=True)
 class MeasuredRate:
     """Output of :meth:`ErrorModel.measure`: the rate samples [rad/s] (N, T) and clipped samples per instance."""
@@ -192,14 +203,16 @@ class ErrorModel:
         self._gm_sigma = np.stack(sigmas, axis=1) if sigmas else np.zeros((n, 0))
         self._gm_tau = np.stack(taus, axis=1) if taus else np.ones((n, 0))
         self._gm_keys = np.ascontiguousarray(np.stack(keys, axis=1) if keys else np.zeros((n, 0), np.uint64))
-        self._gm_state = gauss_markov_initial(self._gm_keys, self._gm_sigma)
-        self._walk_keys = start_keys(self.noise_keys, "rate_random_walk", self.turn_on_seed)
-        self._walk_state = np.zeros(n)
-        self._white_keys = start_keys(self.noise_keys, "white", self.turn_on_seed)
+        self._processes = ErrorProcesses(
+            self._gm_keys,
+            gauss_markov_initial(self._gm_keys, self._gm_sigma),
+            start_keys(self.noise_keys, "rate_random_walk", self.turn_on_seed),
+            start_keys(self.noise_keys, "white", self.turn_on_seed),
+        )
         turn_on_normal = standard_normals(start_keys(self.noise_keys, "turn_on", self.turn_on_seed), 0, 1)[:, 0]
         self.turn_on_bias = p["turn_on_bias_stddev"] * turn_on_normal
         self.sample_index = 0
-        self._coefficients: tuple[float, GaussMarkovCoefficients] | None = None
+        self._step: float | None = None
 
     @classmethod
     def for_population(
@@ -217,17 +230,21 @@ class ErrorModel:
         """Current Gauss–Markov bias b_GM at the end of the last sample [rad/s], shape (N,) (a copy)."""
         if self._gm_sigma.shape[1] == 0 or not np.any(self.parameters["bias_stddev"] > 0.0):
             return np.zeros(self.count)
-        return self._gm_state[:, -1].copy()
+        return self._processes.gauss_markov_state[:, -1]
 
     @property
     def rate_random_walk_state(self) -> NDArray[np.float64]:
         """Current rate random walk r at the end of the last sample [rad/s], shape (N,) (a copy)."""
-        return self._walk_state.copy()
+        return self._processes.walk_state
 
-    def _gm_coefficients(self, dt: float) -> GaussMarkovCoefficients:
-        if self._coefficients is None or self._coefficients[0] != dt:
-            self._coefficients = (dt, GaussMarkovCoefficients(self._gm_sigma, self._gm_tau, dt))
-        return self._coefficients[1]
+    def _set_step(self, dt: float) -> None:
+        if self._step != dt:
+            p = self.parameters
+            coefficients = GaussMarkovCoefficients(self._gm_sigma, self._gm_tau, dt)
+            self._processes.set_step(
+                coefficients, p["rate_random_walk"] * np.sqrt(dt), p["rate_noise_density"] / np.sqrt(dt)
+            )
+            self._step = dt
 
     def _per_sample(
         self, name: str, value: ArrayLike | None, samples: int, trailing: tuple[int, ...] = ()
@@ -267,24 +284,8 @@ class ErrorModel:
         temp = self._per_sample("temperature", temperature, samples)
         p = self.parameters
         out = np.zeros((self.count, samples))
-        gm = self._gm_coefficients(h)
-        advance_processes(
-            self.sample_index,
-            samples,
-            self._gm_keys,
-            self._gm_state,
-            gm.phi,
-            gm.innovation,
-            gm.mean_gain,
-            gm.mean_z1,
-            gm.mean_z2,
-            self._walk_keys,
-            self._walk_state,
-            p["rate_random_walk"] * np.sqrt(h),
-            self._white_keys,
-            p["rate_noise_density"] / np.sqrt(h),
-            out,
-        )
+        self._set_step(h)
+        self._processes.advance(self.sample_index, samples, out)
         self.sample_index += samples
         out += self.turn_on_bias[:, None]
         if accel is not None:
@@ -296,17 +297,21 @@ class ErrorModel:
             else:
                 out += np.einsum("ij,itj->it", g, accel)
         if temp is not None:
-            out += p["bias_temperature_coefficient"][:, None] * (temp - p["reference_temperature"][:, None])
+            out += p["bias_temperature_coefficient"][:, None] * (_held(temp) - p["reference_temperature"][:, None])
         return out
 
     def scale_factor_error(self, temperature: ArrayLike | None, samples: int) -> NDArray[np.float64]:
-        """s·(T − T₀) per instance and sample (N, samples), dimensionless; 0 without a temperature."""
+        """s·(T − T₀) per instance and sample (N, samples), dimensionless; 0 without a temperature.
+
+        A temperature that is one value over the call gives a read-only broadcast of one column.
+        """
         temp = self._per_sample("temperature", temperature, samples)
         if temp is None:
             return np.zeros((self.count, samples))
         p = self.parameters
-        delta = temp - p["reference_temperature"][:, None]
-        return p["scale_factor_temperature_coefficient"][:, None] * np.broadcast_to(delta, (self.count, samples))
+        delta = _held(temp) - p["reference_temperature"][:, None]
+        error = p["scale_factor_temperature_coefficient"][:, None] * delta
+        return np.broadcast_to(error, (self.count, samples))
 
     def measure(
         self,

@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 from gyro_sim.core.random_streams import normal_pair
 from gyro_sim.core.simd import prefer_wide_vectors
 
-__all__ = ["GaussMarkovCoefficients", "advance_processes", "gauss_markov_initial"]
+__all__ = ["ErrorProcesses", "GaussMarkovCoefficients", "gauss_markov_initial"]
 
 _SERIES_LIMIT = 0.5  # below this a = h/τc the cancelling closed form is replaced by its series
 _SERIES_TERMS = 30  # terms (−1)^(k+1)(2^(k−1) − 2)a^k/k!, k = 3..32: the last is below 1e-40 at a = 0.5
@@ -111,11 +111,13 @@ def _advance_blocks(
     out: NDArray[np.float64],
 ) -> None:
     # Block-major arrays, lanes last: (B, P, W), (B, P, 5, W) = (φ, innovation, mean gain, mean z1,
-    # mean z2), (B, W), out (B, samples, W). Each loop over a block's lanes starts at 0 on a block's own
-    # views: LLVM vectorises it (hash, logarithm, sine and cosine of normal_pair included) behind run-time
-    # overlap checks, which it does not do for a loop starting at a run-time offset. No fast-math: a lane
-    # computes the same bits in a vector or a scalar loop, so neither the width nor the block an instance
-    # lands in changes a bit.
+    # mean z2), (B, W); out is (N, samples), instance-major. Each loop over a block's lanes starts at 0 on
+    # a block's own views: LLVM vectorises it (hash, logarithm, sine and cosine of normal_pair included)
+    # behind run-time overlap checks, which it does not do for a loop starting at a run-time offset. No
+    # fast-math: a lane computes the same bits in a vector or a scalar loop, so neither the width nor the
+    # block an instance lands in changes a bit. A sample's totals are added to ``out`` as they are made
+    # (the block's rows stay in cache), so no block-major copy of the output is built.
+    n = out.shape[0]
     n_processes = gm_keys.shape[1]
     width = gm_keys.shape[2]
     for block in prange(gm_keys.shape[0]):
@@ -128,7 +130,9 @@ def _advance_blocks(
         w_step = walk_step[block]
         n_keys = white_keys[block]
         n_sd = white_sd[block]
-        sums = out[block]
+        first = block * width
+        lanes = min(width, n - first)  # the padding lanes of the last block are computed, never written
+        total = np.empty(width)
         walking = False
         white = False
         for lane in range(width):
@@ -136,7 +140,6 @@ def _advance_blocks(
             white = white or n_sd[lane] != 0.0
         for k in range(samples):
             pair = np.uint64(first_sample + k + 1)
-            total = sums[k]
             for lane in range(width):
                 total[lane] = 0.0
             for p in range(n_processes):
@@ -157,6 +160,8 @@ def _advance_blocks(
                 for lane in range(width):
                     z1, _ = normal_pair(n_keys[lane], pair)
                     total[lane] += n_sd[lane] * z1
+            for lane in range(lanes):
+                out[first + lane, k] += total[lane]
 
 
 def _blocks(values: NDArray, width: int, blocks: int) -> NDArray:
@@ -176,51 +181,84 @@ def _unblock(values: NDArray, n: int) -> NDArray:
     return np.moveaxis(flat[..., :n], -1, 0)
 
 
-def advance_processes(
-    first_sample: int,
-    samples: int,
-    gm_keys: NDArray[np.uint64],
-    gm_state: NDArray[np.float64],
-    phi: NDArray[np.float64],
-    innovation: NDArray[np.float64],
-    mean_gain: NDArray[np.float64],
-    mean_z1: NDArray[np.float64],
-    mean_z2: NDArray[np.float64],
-    walk_keys: NDArray[np.uint64],
-    walk_state: NDArray[np.float64],
-    walk_step: NDArray[np.float64],
-    white_keys: NDArray[np.uint64],
-    white_sd: NDArray[np.float64],
-    out: NDArray[np.float64],
-) -> None:
-    """Add the sample means of all processes to ``out`` (N, samples) and advance their states in place.
+class ErrorProcesses:
+    """The random processes of N instances, kept in the kernel's block-major layout between advances.
 
-    ``gm_*`` are (N, P) (Gauss–Markov processes: the flicker poles and the correlated bias), ``walk_*``
-    and ``white_*`` are (N,); ``walk_step`` is K·√h and ``white_sd`` N/√h. The sum runs in a fixed order,
-    so a run split into calls of any length gives the same bits.
+    Parameters
+    ----------
+    gm_keys, gm_state : ndarray, shape (N, P)
+        Stream keys and start states [rad/s] of the Gauss–Markov processes (the flicker poles and the
+        correlated bias).
+    walk_keys, white_keys : ndarray of uint64, shape (N,)
+        Stream keys of the rate random walk (which starts at 0) and of the white noise.
+
+    The keys and the step's coefficients are laid out once (the coefficients again only when the sample
+    length changes), the states stay laid out: an advance touches only the states and its output.
     """
-    n = walk_state.shape[0]
-    if n == 0 or samples == 0:
-        return
-    width = min(_MAX_WIDTH, -(-n // _LANES) * _LANES)
-    blocks = -(-n // width)
-    gm_blocks = _blocks(gm_state, width, blocks)
-    walk_blocks = _blocks(walk_state, width, blocks)
-    coefficients = _blocks(np.stack([phi, innovation, mean_gain, mean_z1, mean_z2], axis=2), width, blocks)
-    sums = np.empty((blocks, samples, width))
-    _advance_blocks(
-        first_sample,
-        samples,
-        _blocks(gm_keys, width, blocks),
-        gm_blocks,
-        coefficients,
-        _blocks(walk_keys, width, blocks),
-        walk_blocks,
-        _blocks(walk_step, width, blocks),
-        _blocks(white_keys, width, blocks),
-        _blocks(white_sd, width, blocks),
-        sums,
-    )
-    gm_state[...] = _unblock(gm_blocks, n)
-    walk_state[...] = _unblock(walk_blocks, n)
-    out += sums.transpose(0, 2, 1).reshape(blocks * width, samples)[:n]
+
+    def __init__(
+        self,
+        gm_keys: NDArray[np.uint64],
+        gm_state: NDArray[np.float64],
+        walk_keys: NDArray[np.uint64],
+        white_keys: NDArray[np.uint64],
+    ) -> None:
+        n = int(walk_keys.shape[0])
+        self.count = n
+        self.processes = int(gm_keys.shape[1])
+        self._width = min(_MAX_WIDTH, max(_LANES, -(-n // _LANES) * _LANES))
+        self._block_count = -(-n // self._width)
+        self._gm_keys = self._blocked(gm_keys)
+        self._gm_state = self._blocked(gm_state)
+        self._walk_keys = self._blocked(walk_keys)
+        self._walk_state = self._blocked(np.zeros(n))
+        self._white_keys = self._blocked(white_keys)
+        self._step: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None = None
+
+    def _blocked(self, values: NDArray) -> NDArray:
+        return _blocks(values, self._width, self._block_count)
+
+    @property
+    def gauss_markov_state(self) -> NDArray[np.float64]:
+        """The Gauss–Markov states at the end of the last sample [rad/s], shape (N, P) (a copy)."""
+        return np.array(_unblock(self._gm_state, self.count), order="C")
+
+    @property
+    def walk_state(self) -> NDArray[np.float64]:
+        """The rate random walk at the end of the last sample [rad/s], shape (N,) (a copy)."""
+        return np.array(_unblock(self._walk_state, self.count), order="C")
+
+    def set_step(
+        self, coefficients: GaussMarkovCoefficients, walk_step: NDArray[np.float64], white_sd: NDArray[np.float64]
+    ) -> None:
+        """The step's coefficients: Gauss–Markov (N, P) arrays, ``walk_step`` K·√h and ``white_sd`` N/√h (N,)."""
+        c = coefficients
+        stacked = np.stack([c.phi, c.innovation, c.mean_gain, c.mean_z1, c.mean_z2], axis=2)
+        self._step = (self._blocked(stacked), self._blocked(walk_step), self._blocked(white_sd))
+
+    def advance(self, first_sample: int, samples: int, out: NDArray[np.float64]) -> None:
+        """Add the sample means of all processes to ``out`` (N, samples) and advance their states in place.
+
+        Sample k of this call draws pair ``first_sample + k + 1`` of every stream, and the sums run in a
+        fixed order, so a run split into calls of any length gives the same bits.
+        """
+        if self._step is None:
+            raise ValueError("set_step must be called before advance")
+        if out.shape != (self.count, samples) or not out.flags.c_contiguous:
+            raise ValueError(f"out has shape {out.shape}; expected a C-contiguous ({self.count}, {samples}) array")
+        if self.count == 0 or samples == 0:
+            return
+        coefficients, walk_step, white_sd = self._step
+        _advance_blocks(
+            first_sample,
+            samples,
+            self._gm_keys,
+            self._gm_state,
+            coefficients,
+            self._walk_keys,
+            self._walk_state,
+            walk_step,
+            self._white_keys,
+            white_sd,
+            out,
+        )
