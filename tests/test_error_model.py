@@ -134,6 +134,32 @@ def test_gauss_markov_sample_means_follow_the_exact_law() -> None:
         assert abs(cov - cov_expected) < Z * cov_se, (k, cov, cov_expected)
 
 
+def test_flicker_sum_sample_means_follow_the_exact_law() -> None:
+    """The flicker pole sum's sample means: variance and lag covariances from each pole's closed form.
+
+    Reference (from the Ornstein–Uhlenbeck autocovariance σ²e^{−|t|/τ}, not from the code's steps): pole j
+    of variance σ_j² = B²·u_j, a_j = h/τ_j, has Var(mean) = 2σ_j²(a_j − 1 + e^{−a_j})/a_j² and
+    Cov(lag k ≥ 1) = σ_j²((1 − e^{−a_j})/a_j)²e^{−(k−1)a_j}; the poles are independent, so the sum's
+    moments are the sums. At h = 1 s the poles' within-sample parts (drawn as one residual normal, see
+    processes.py) are 6.8 % of the variance: a residual left out, or two poles given the same innovation,
+    moves the variance by more than 6 % against a 4·SE bound of 2.5 % (50,000 instances).
+    """
+    n, b, dt = 50000, 1.0, 1.0
+    means = ErrorModel(_keys(n, 11), {"bias_instability": b}).advance(4, dt)
+    design = flicker_design(1.0, 1000.0)
+    sigma2 = b**2 * design.unit_variances
+    a = dt / design.correlation_times
+    var_expected = float(np.sum(2.0 * sigma2 * (a - 1.0 + np.exp(-a)) / a**2))
+    se = math.sqrt(2.0 / n)
+    assert Z * se < 0.026
+    assert means[:, 0].var() / var_expected == pytest.approx(1.0, abs=Z * se)
+    for k in (1, 3):
+        cov = float(np.mean(means[:, 0] * means[:, k]))
+        cov_expected = float(np.sum(sigma2 * ((1.0 - np.exp(-a)) / a) ** 2 * np.exp(-(k - 1) * a)))
+        cov_se = var_expected / math.sqrt(n)  # |Cov estimate| SE ≤ Var/√n for jointly normal pairs
+        assert abs(cov - cov_expected) < Z * cov_se, (k, cov, cov_expected)
+
+
 # ---------------------------------------------------------------------------------------------- turn-on
 
 

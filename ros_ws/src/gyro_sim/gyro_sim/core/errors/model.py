@@ -17,7 +17,8 @@ drawn by the stepping kernel: a device's N goes there, and this model's ``rate_n
 that it is not counted twice. It is here so that the model alone (and its Allan proof) is complete.
 
 Randomness: every process has its own counter-based stream keyed by the instance's noise key, the term,
-the pole and ``turn_on_seed`` (:mod:`~gyro_sim.core.errors.streams`); the state is kept between calls, so
+the pole and ``turn_on_seed`` (:mod:`~gyro_sim.core.errors.streams`; the flicker poles share theirs in
+pairs, exactly, see :mod:`~gyro_sim.core.errors.processes`); the state is kept between calls, so
 ``advance(a + b)`` equals ``advance(a)`` followed by ``advance(b)`` bit for bit.
 """
 
@@ -196,6 +197,7 @@ class ErrorModel:
                     sigmas.append(p["bias_instability"] * np.sqrt(unit))
                     taus.append(np.full(n, tau_j))
                     keys.append(start_keys(self.noise_keys, "flicker", self.turn_on_seed, j))
+        flicker_poles = len(sigmas)  # processes 0 … F − 1; the correlated bias, if on, comes last
         if np.any(p["bias_stddev"] > 0.0):
             sigmas.append(p["bias_stddev"])
             taus.append(p["bias_correlation_time"])
@@ -208,6 +210,7 @@ class ErrorModel:
             gauss_markov_initial(self._gm_keys, self._gm_sigma),
             start_keys(self.noise_keys, "rate_random_walk", self.turn_on_seed),
             start_keys(self.noise_keys, "white", self.turn_on_seed),
+            flicker_poles=flicker_poles,
         )
         turn_on_normal = standard_normals(start_keys(self.noise_keys, "turn_on", self.turn_on_seed), 0, 1)[:, 0]
         self.turn_on_bias = p["turn_on_bias_stddev"] * turn_on_normal

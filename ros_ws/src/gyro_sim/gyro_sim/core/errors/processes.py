@@ -17,6 +17,15 @@ Gaussian law of (state at the interval's end, mean over the interval) given the 
 The normals come from the counter-based streams of :mod:`gyro_sim.core.random_streams` (pair 0 of a
 process's stream sets its stationary start, pair k + 1 drives sample k), so a run split into calls of
 any length gives the same bits, and an instance's numbers do not depend on its batch.
+
+The poles of the flicker sum share their normals (exact, and half the draws). Pole j's z₂ enters only
+the sample mean, never a state or a later sample, so Σ_j c₂ⱼ·z₂ⱼ is one normal of variance Σ_j c₂ⱼ²
+independent of every z₁: the sum's output and its states have the same joint law when it is drawn as
+one "residual" normal. A sum of F poles then needs F + 1 normals per sample instead of 2F: pair k + 1 of
+pole 2m's stream gives the innovations z₁ of poles 2m and 2m + 1, and the residual is the spare second
+normal of the last pair (F odd) or the first normal of pair k + 1 of pole 1's stream (F even; that
+stream is otherwise used for pole 1's start only). The correlated bias, the random walk and the white
+noise keep their own streams, so a term's realisation does not depend on which other terms are on.
 """
 
 from __future__ import annotations
@@ -100,6 +109,8 @@ _MAX_WIDTH = 64  # instances per block at most: long enough for LLVM to vectoris
 def _advance_blocks(
     first_sample: int,
     samples: int,
+    flicker_poles: int,
+    flicker_residual: NDArray[np.float64],
     gm_keys: NDArray[np.uint64],
     gm_state: NDArray[np.float64],
     gm_coefficients: NDArray[np.float64],
@@ -111,12 +122,14 @@ def _advance_blocks(
     out: NDArray[np.float64],
 ) -> None:
     # Block-major arrays, lanes last: (B, P, W), (B, P, 5, W) = (φ, innovation, mean gain, mean z1,
-    # mean z2), (B, W); out is (N, samples), instance-major. Each loop over a block's lanes starts at 0 on
-    # a block's own views: LLVM vectorises it (hash, logarithm, sine and cosine of normal_pair included)
-    # behind run-time overlap checks, which it does not do for a loop starting at a run-time offset. No
-    # fast-math: a lane computes the same bits in a vector or a scalar loop, so neither the width nor the
-    # block an instance lands in changes a bit. A sample's totals are added to ``out`` as they are made
-    # (the block's rows stay in cache), so no block-major copy of the output is built.
+    # mean z2), (B, W); out is (N, samples), instance-major. Processes 0 … flicker_poles − 1 are the
+    # flicker poles, which share their normals (module docstring; their mean z2 is in flicker_residual).
+    # Each loop over a block's lanes starts at 0 on a block's own views: LLVM vectorises it (hash,
+    # logarithm, sine and cosine of normal_pair included) behind run-time overlap checks, which it does
+    # not do for a loop starting at a run-time offset. No fast-math: a lane computes the same bits in a
+    # vector or a scalar loop, so neither the width nor the block an instance lands in changes a bit. A
+    # sample's totals are added to ``out`` as they are made (the block's rows stay in cache), so no
+    # block-major copy of the output is built.
     n = out.shape[0]
     n_processes = gm_keys.shape[1]
     width = gm_keys.shape[2]
@@ -130,9 +143,12 @@ def _advance_blocks(
         w_step = walk_step[block]
         n_keys = white_keys[block]
         n_sd = white_sd[block]
+        residual = flicker_residual[block]
         first = block * width
         lanes = min(width, n - first)  # the padding lanes of the last block are computed, never written
         total = np.empty(width)
+        z_a = np.empty(width)
+        z_b = np.empty(width)
         walking = False
         white = False
         for lane in range(width):
@@ -142,7 +158,37 @@ def _advance_blocks(
             pair = np.uint64(first_sample + k + 1)
             for lane in range(width):
                 total[lane] = 0.0
-            for p in range(n_processes):
+            # A pair of poles per stream: its normals are drawn into scratch rows first, then each pole's
+            # update reads one of them (a loop over as few arrays as the single-process loop below: with
+            # more, LLVM's run-time overlap checks give up on vectorising and the draws cost 2.5x).
+            for m in range(flicker_poles // 2):
+                key = keys[2 * m]
+                for lane in range(width):
+                    z_a[lane], z_b[lane] = normal_pair(key[lane], pair)
+                for pole, z in ((2 * m, z_a), (2 * m + 1, z_b)):
+                    x_p = state[pole]
+                    c = coefficients[pole]
+                    for lane in range(width):
+                        x = x_p[lane]
+                        total[lane] += c[2, lane] * x + c[3, lane] * z[lane]
+                        x_p[lane] = c[0, lane] * x + c[1, lane] * z[lane]
+            if flicker_poles % 2 == 1:
+                key = keys[flicker_poles - 1]
+                for lane in range(width):
+                    z_a[lane], z_b[lane] = normal_pair(key[lane], pair)
+                x_p = state[flicker_poles - 1]
+                c = coefficients[flicker_poles - 1]
+                for lane in range(width):
+                    x = x_p[lane]
+                    total[lane] += c[2, lane] * x + c[3, lane] * z_a[lane] + residual[lane] * z_b[lane]
+                    x_p[lane] = c[0, lane] * x + c[1, lane] * z_a[lane]
+            elif flicker_poles > 0:
+                key = keys[1]
+                for lane in range(width):
+                    z_a[lane], z_b[lane] = normal_pair(key[lane], pair)
+                for lane in range(width):
+                    total[lane] += residual[lane] * z_a[lane]
+            for p in range(flicker_poles, n_processes):
                 key = keys[p]
                 x_p = state[p]
                 c = coefficients[p]
@@ -187,10 +233,12 @@ class ErrorProcesses:
     Parameters
     ----------
     gm_keys, gm_state : ndarray, shape (N, P)
-        Stream keys and start states [rad/s] of the Gauss–Markov processes (the flicker poles and the
-        correlated bias).
+        Stream keys and start states [rad/s] of the Gauss–Markov processes: the flicker poles first, then
+        the correlated bias.
     walk_keys, white_keys : ndarray of uint64, shape (N,)
         Stream keys of the rate random walk (which starts at 0) and of the white noise.
+    flicker_poles : int
+        How many of the P processes are poles of the flicker sum (they share their normals).
 
     The keys and the step's coefficients are laid out once (the coefficients again only when the sample
     length changes), the states stay laid out: an advance touches only the states and its output.
@@ -202,10 +250,14 @@ class ErrorProcesses:
         gm_state: NDArray[np.float64],
         walk_keys: NDArray[np.uint64],
         white_keys: NDArray[np.uint64],
+        flicker_poles: int = 0,
     ) -> None:
         n = int(walk_keys.shape[0])
         self.count = n
         self.processes = int(gm_keys.shape[1])
+        if not 0 <= flicker_poles <= self.processes:
+            raise ValueError(f"flicker_poles={flicker_poles!r}; allowed: 0 to the {self.processes} processes")
+        self.flicker_poles = int(flicker_poles)
         self._width = min(_MAX_WIDTH, max(_LANES, -(-n // _LANES) * _LANES))
         self._block_count = -(-n // self._width)
         self._gm_keys = self._blocked(gm_keys)
@@ -213,7 +265,7 @@ class ErrorProcesses:
         self._walk_keys = self._blocked(walk_keys)
         self._walk_state = self._blocked(np.zeros(n))
         self._white_keys = self._blocked(white_keys)
-        self._step: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None = None
+        self._step: tuple[NDArray[np.float64], ...] | None = None
 
     def _blocked(self, values: NDArray) -> NDArray:
         return _blocks(values, self._width, self._block_count)
@@ -234,7 +286,8 @@ class ErrorProcesses:
         """The step's coefficients: Gauss–Markov (N, P) arrays, ``walk_step`` K·√h and ``white_sd`` N/√h (N,)."""
         c = coefficients
         stacked = np.stack([c.phi, c.innovation, c.mean_gain, c.mean_z1, c.mean_z2], axis=2)
-        self._step = (self._blocked(stacked), self._blocked(walk_step), self._blocked(white_sd))
+        residual = np.sqrt(np.sum(c.mean_z2[:, : self.flicker_poles] ** 2, axis=1))
+        self._step = tuple(self._blocked(a) for a in (stacked, walk_step, white_sd, residual))
 
     def advance(self, first_sample: int, samples: int, out: NDArray[np.float64]) -> None:
         """Add the sample means of all processes to ``out`` (N, samples) and advance their states in place.
@@ -248,10 +301,12 @@ class ErrorProcesses:
             raise ValueError(f"out has shape {out.shape}; expected a C-contiguous ({self.count}, {samples}) array")
         if self.count == 0 or samples == 0:
             return
-        coefficients, walk_step, white_sd = self._step
+        coefficients, walk_step, white_sd, residual = self._step
         _advance_blocks(
             first_sample,
             samples,
+            self.flicker_poles,
+            residual,
             self._gm_keys,
             self._gm_state,
             coefficients,
