@@ -14,9 +14,9 @@ median over calls of 100 ms of output each (the machines are shared: the median 
 device has every IEEE 952 term on (bias instability B, rate random walk K, a Gauss–Markov bias, turn-on
 bias, g-sensitivity under a constant 1 g, bias and scale-factor temperature coefficients under a constant
 35 °C input, quantization), against the same part with white noise alone, their calls interleaved in one
-loop so that both see the same machine; the slowdown is the ratio of their median call times (target:
-at most 1.2), with the quartiles of the per-pair ratios as its spread. One retune of the resonator (what a
-moving temperature costs per RETUNE_STEP) is timed at the same count.
+loop so that both see the same machine, in calls of 1 s of output; the slowdown is the ratio of their
+median call times (target: at most 1.2), with the quartiles of the per-pair ratios as its spread. One
+retune of the resonator (what a moving temperature costs per RETUNE_STEP) is timed at the same count.
 
 Usage: .venv/bin/python scripts/bench_core.py [--quick] [--error-model-only]
 """
@@ -135,7 +135,10 @@ def error_model_cost(count: int, min_wall: float) -> dict[str, float]:
         start = time.perf_counter()
         parts[label] = build_part(device, count, seed=1, uncertainties=UNCERTAIN)
         setup[label] = time.perf_counter() - start
-    chunk = max(1, min(100, round(5e6 / count)))  # 100 ms of output per call at 1 kHz, as above
+    # 1 s of output per call (at most 1e7 instance-samples): calls much longer than the scheduler's time
+    # slice, so that a preempted slice moves a call's time by little (100 ms calls at 1,000 instances
+    # last a few ms, and their times were bimodal on the shared machine).
+    chunk = max(1, min(1000, round(1e7 / count)))
     still = np.zeros(chunk)
 
     def call(label: str) -> None:
@@ -188,7 +191,7 @@ def report_error_model_cost(count: int, quick: bool) -> dict[str, float]:
     """Print the every-term-on case (:func:`error_model_cost`) and return its figures."""
     print(f"\n== every IEEE 952 term on against white noise alone: GyroPart, adis16495, 1 kHz, {count} instances")
     print("   calls interleaved (white, every, white, ...); RTF from the median call, [quartiles]; rate only")
-    cost = error_model_cost(count, 10.0 if quick else 20.0)
+    cost = error_model_cost(count, 20.0 if quick else 40.0)
     for label, name in (("white noise alone", "white"), ("every term on", "every")):
         print(
             f"{label:>20}: RTF {cost[f'{name}_rtf']:>7.3g} [{cost[f'{name}_rtf_q25']:.3g}, "
