@@ -4,6 +4,7 @@ Kalibr files, and bad input naming field, value and what is allowed."""
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import pytest
@@ -86,3 +87,43 @@ def test_unknown_preset_and_kalibr_negative_density(tmp_path: Path) -> None:
     path.write_text("gyroscope_noise_density: -1.0e-4\n")
     with pytest.raises(ValueError, match=r"rate_noise_density.*-0.0001.*allowed range"):
         load_device(path)
+
+
+def _readme_yaml_blocks() -> list[str]:
+    """The ```yaml blocks of README.md's section "Emulate your part", in order."""
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    section = readme[readme.index("\n## Emulate your part\n") :]
+    section = section[: section.index("\n## ", 1)]
+    return re.findall(r"```yaml\n(.*?)```", section, flags=re.DOTALL)
+
+
+def test_readme_device_files_load_with_the_values_they_state(tmp_path: Path) -> None:
+    """README's datasheet and Kalibr examples are valid device files and mean what their units say.
+
+    Power: the section's two YAML blocks must be found (a pattern matching nothing fails), every field is
+    loaded by load_device (an unknown field, unit or section raises), and the SI values are compared with
+    hand conversions (a unit read wrongly fails).
+    """
+    blocks = _readme_yaml_blocks()
+    assert len(blocks) == 2, "README's 'Emulate your part' should hold a datasheet and a Kalibr example"
+    datasheet, kalibr = tmp_path / "my_gyro.yaml", tmp_path / "imu.yaml"
+    datasheet.write_text(blocks[0], encoding="utf-8")
+    kalibr.write_text(blocks[1], encoding="utf-8")
+    part = load_device(datasheet)
+    assert part.name == "my-gyro" and part.model == "mass_spring"
+    assert part.drift_noise["rate_noise_density"] == pytest.approx(0.15 * DEG / 60.0, rel=1e-12)
+    p = part.error_parameters
+    assert p["bias_instability"] == pytest.approx(2.0 * DEG / 3600.0, rel=1e-12)
+    assert p["rate_random_walk"] == pytest.approx(1.0 * DEG / 3600.0 / 60.0, rel=1e-12)
+    assert p["bias_correlation_time"] == 200.0
+    assert p["g_sensitivity_x"] == p["g_sensitivity_z"] == pytest.approx(0.005 * DEG / 9.80665, rel=1e-12)
+    assert p["scale_factor_temperature_coefficient"] == pytest.approx(30e-6, rel=1e-12)
+    assert p["reference_temperature"] == pytest.approx(298.15, rel=1e-12)
+    assert (part.demodulator_bandwidth, part.output_rate) == (50.0, 400.0)
+    assert part.rate_range == pytest.approx(500.0 * DEG, rel=1e-12)
+    assert part.thermal.frequency_coefficient == pytest.approx(-30e-6, rel=1e-12)
+    assert part.misalignment_stddev == pytest.approx(1e-3, rel=1e-12)
+    imu = load_device(kalibr)
+    assert imu.drift_noise["rate_noise_density"] == 1.7e-4
+    assert imu.error_parameters["rate_random_walk"] == 2.0e-5
+    assert imu.output_rate == 200.0
