@@ -11,7 +11,8 @@ Two layers, both referred to a reference temperature T₀ (default 298.15 K = 25
    mismatch — and with it the scale factor, quadrature and bias of the demodulated rate — drifts with
    temperature as in a real part. The result is the resonator parameter arrays of a
    :class:`~gyro_sim.core.population.Population` at a temperature; the simulator consumes them by
-   rebuilding its step maps (as it does for ``parameter_drift``), which is later work.
+   rebuilding its step maps (:meth:`~gyro_sim.core.simulator.GyroSimulator.retune`), which
+   :class:`~gyro_sim.core.part.GyroPart` does whenever the temperature has moved by its ``RETUNE_STEP``.
 
    mass-spring: ωx(T) = ωx₀·(1 + α_f ΔT); ϑ(T) = ϑ₀ + d_i·ΔT; Qx,y(T) = Qx,y₀·(1 + α_Q ΔT)
    ring:        ω01(T) = ω01₀·(1 + α_f ΔT); ω02/ω01 = 1/√(1 + δm) = (1 + ε), ε(T) = ε₀ + d_i·ΔT, so
