@@ -4,8 +4,9 @@ Procedure: at each temperature T₀ + ΔT (ΔT in ``steps``, K), after the settl
 held at rest for ``dwell`` seconds (bias) and at ±``rate_fraction``·full scale for ``dwell`` each (scale
 factor S(T) = (y₊ − y₋)/(2Ω)). The coefficients are the least-squares slopes over T: bias
 coefficient dB/dT [rad/s/K] and scale-factor coefficient (dS/dT)/S(T₀) [1/K], each with 1.96 standard
-errors of the slope as 95 % half-width. Only the datasheet's linear coefficients act on the composed
-device today (the resonator's thermal physics is not yet wired into the simulator).
+errors of the slope as 95 % half-width. The measured slopes are the part's: the datasheet's linear
+coefficients plus, for a device file with a ``resonator_thermal`` section, what the resonator's thermal
+physics does to bias and scale factor (the datasheet row compares with the file's linear coefficients).
 """
 
 from __future__ import annotations
