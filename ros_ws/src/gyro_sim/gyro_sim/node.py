@@ -151,11 +151,17 @@ class GyroSimNode(Node):
             events = None if namespace == namespaces[0] else PublisherEventCallbacks(use_default_callbacks=False)
             return self.create_publisher(msg_type, relative_topic(namespace, name), qos, event_callbacks=events)
 
-        self._publish_raw = [publisher(Imu, ns, IMU_DATA_RAW, stream).publish for ns in namespaces]
+        raw = [publisher(Imu, ns, IMU_DATA_RAW, stream) for ns in namespaces]
+        self._publish_raw = [p.publish for p in raw]
         demodulated = [publisher(Imu, ns, IMU_DATA, stream) for ns in namespaces]
         self._publish_demodulated = [p.publish for p in demodulated]
         self._demodulated_topic = demodulated[0].topic_name
-        self._publish_truth = [publisher(Vector3Stamped, ns, TRUTH_RATE, stream).publish for ns in namespaces]
+        truth = [publisher(Vector3Stamped, ns, TRUTH_RATE, stream) for ns in namespaces]
+        self._publish_truth = [p.publish for p in truth]
+        # Matched readers per stream (the middleware's endpoint matching, not the graph): a driver such as
+        # the demo starts its clock only when every writer has its reader, so no first sample is lost.
+        # The truth: its first instance's writer (a UQ node reads one truth per emulator range).
+        self._stream_publishers = {"imu_data": [*demodulated, truth[0]], "imu_data_raw": raw}
         self._true_parameter_publishers = [
             publisher(DiagnosticStatus, ns, TRUE_PARAMETERS, latched) for ns in namespaces
         ]
@@ -261,6 +267,8 @@ class GyroSimNode(Node):
         self._last_diagnostics_ns = now.nanoseconds
         self._check_own_topic()
         level, summary, values = self._emulator.health(now.nanoseconds, window)
+        for stream, publishers in self._stream_publishers.items():
+            values[f"unmatched_{stream}_publishers"] = sum(1 for p in publishers if p.get_subscription_count() == 0)
         status = DiagnosticStatus(
             level=bytes([level]),
             name=f"{self.get_fully_qualified_name()}: MEMS gyroscope emulator",

@@ -473,7 +473,7 @@ def run_demo(options: DemoOptions, stop: StopFlag | None = None) -> DemoResult:
         monitor.watch([join_topic(instance_namespaces(0, options.instances)[0], "truth/angular_velocity")])
         _say("waiting for the emulator's topics to be matched by the UQ node and the recorder")
         wait_for_matching(monitor, children, _instance_topics(options), clock_subscribers=1)
-        wait_for_reports(monitor, children, ["/gyro_sim:"])
+        wait_for_reports(monitor, children, ["/gyro_sim:"], options.raw)
         wall_time = drive_clock(monitor, options, children, t0_ns)
         # The clock stands at t0 + duration: no further samples are due. An emulator that fell behind is
         # still publishing its backlog; its own count of published samples (in its /diagnostics, each second
@@ -576,8 +576,11 @@ def wait_for_matching(
     monitor.spin(1.0)
 
 
-def wait_for_reports(monitor: _ClockAndMonitor, children: Mapping[str, _Child], markers: Sequence[str]) -> None:
-    """Until every emulator has published /diagnostics once (on the steady clock, so also while /clock stands).
+def wait_for_reports(
+    monitor: _ClockAndMonitor, children: Mapping[str, _Child], markers: Sequence[str], raw: bool = True
+) -> None:
+    """Until every emulator has reported on /diagnostics (on the steady clock, so also while /clock stands)
+    that each of its imu/data and truth writers (and imu/data_raw with ``raw``) has a matched reader.
 
     An emulator subscribes to /clock (use_sim_time) before it has loaded its compiled kernel and created its
     publishers and timers, and the UQ node's subscriptions are in the graph before any emulator exists: the
@@ -590,12 +593,25 @@ def wait_for_reports(monitor: _ClockAndMonitor, children: Mapping[str, _Child], 
         If a child exits or an emulator does not report within ``DISCOVERY_TIMEOUT_S``.
     """
     deadline = time.monotonic() + DISCOVERY_TIMEOUT_S
-    while not all(any(name.startswith(m) for name in monitor.statuses) for m in markers):
+
+    def waiting() -> list[str]:
+        """Markers without a report, or whose writers are not all matched by a reader yet."""
+        left = []
+        for marker in markers:
+            values = next((v for name, v in monitor.statuses.items() if name.startswith(marker)), None)
+            streams = ("imu_data", "imu_data_raw") if raw else ("imu_data",)
+            if values is None or any(values.get(f"unmatched_{s}_publishers", "0") != "0" for s in streams):
+                left.append(marker)
+        return left
+
+    while waiting():
         monitor.spin(0.1)
         _check_alive(children)
         if time.monotonic() > deadline:
-            silent = [m for m in markers if not any(name.startswith(m) for name in monitor.statuses)]
-            raise RuntimeError(f"no /diagnostics from {silent} after {DISCOVERY_TIMEOUT_S:g} s")
+            raise RuntimeError(
+                f"no /diagnostics, or writers without a matched reader, from {waiting()} after "
+                f"{DISCOVERY_TIMEOUT_S:g} s"
+            )
 
 
 def final_clock_steps(t0_ns: int, duration: float, output_rate: float, from_ns: int) -> list[int]:

@@ -163,7 +163,7 @@ def run_sharded_demo(options: DemoOptions) -> DemoResult:
         _say("waiting for every shard's topics to be matched by its UQ node")
         topics = [t for first, count in uq_ranges for t in shard_topics(first, count, options.raw)]
         wait_for_matching(monitor, children, topics, clock_subscribers=len(ranges) + len(uq_ranges))
-        wait_for_reports(monitor, children, emulator_markers)
+        wait_for_reports(monitor, children, emulator_markers, options.raw)
         wall_time = drive_clock(monitor, options, children, t0_ns)
         _say("model time reached; waiting for the emulators' last samples, then stopping them")
         counts = _settled_counts(monitor, emulator_markers)
