@@ -448,8 +448,9 @@ def test_a_killed_emulator_is_reported_silent_then_dead_and_a_restart_starts_a_n
             )
 
         assert spin_until(publisher_node, lambda: any(segment_one_runs(s) for s in statuses[mark:]), 60.0), [
-            s.message for s in statuses[mark:]
-        ][-5:]
+            (s.level, s.message, {k: v for k, v in values_of(s).items() if k.startswith(("segment", "data."))})
+            for s in statuses[mark:]
+        ][-2:]
     except BaseException:
         os.killpg(uq.pid, signal.SIGKILL)
         raise
