@@ -98,15 +98,15 @@ def test_gauss_markov_stationary_variance_and_autocorrelation() -> None:
     """
     n, sigma, tc, dt = 160000, 2e-3, 4.0, 0.05
     model = ErrorModel(_keys(n), {"bias_stddev": sigma, "bias_correlation_time": tc})
-    start = model.gauss_markov_state
+    start = model.draw_gauss_markov_state()
     ratio = start.var() / sigma**2
     se = math.sqrt(2.0 / n)
     assert Z * se < 0.015 and abs(ratio - 1.0) < Z * se
     for lag_time in (0.5 * tc, tc, 2.0 * tc):
         model_lag = ErrorModel(_keys(n), {"bias_stddev": sigma, "bias_correlation_time": tc})
-        x0 = model_lag.gauss_markov_state
+        x0 = model_lag.draw_gauss_markov_state()
         model_lag.advance(round(lag_time / dt), dt)
-        x1 = model_lag.gauss_markov_state
+        x1 = model_lag.draw_gauss_markov_state()
         assert x1.var() / sigma**2 == pytest.approx(1.0, abs=Z * se)  # still stationary
         rho = float(np.corrcoef(x0, x1)[0, 1])
         expected = math.exp(-lag_time / tc)

@@ -18,14 +18,16 @@ unbounded). icm42688p runs without its LSB: its 0.061 °/s step exceeds the nois
 the rounding is not dithered and has no closed form (the LSB grid itself is tested in test_part.py and
 test_error_model.py).
 
-Bounds and power (as test_error_model_allan.py): R = 64 devices, each 64 × the largest τ long, octave τ;
-the mean Allan variance over devices must lie within 4 standard errors of the reference at every τ (SE
+Bounds and power (as test_error_model_allan.py): R = 128 devices, each 64 × the largest τ long, octave
+τ; the mean Allan variance over devices must lie within 4 standard errors of the reference at every τ (SE
 from the spread over devices; two-sided 6e-5 per τ). A 5 % error in the deviation is 10.25 % in the
-variance. The test asserts 4·SE ≤ 6 % at the three shorter τ (measured 2.2–6 %), where such an error is
-≥ 2.8 SE beyond the bound (caught with probability ≥ 99.7 %), and 4·SE ≤ 10 % at the longest (measured
-7.3–9.3 %), where it is caught about half the time: the long-τ terms (rate random walk, Gauss–Markov) have
-their own powered proof on longer records in test_error_model_allan.py; this test proves the wiring
-through the physics at every rate and step.
+variance. The test asserts 4·SE ≤ 6 % at the three shorter τ (measured 1.7–4.6 %), where such an error
+is ≥ 2.8 SE beyond the bound (caught with probability ≥ 99.7 %), and 4·SE ≤ 8 % at the longest
+(measured 5.4–6.9 %; the Gauss–Markov and random-walk terms, dominant there, leave few degrees of
+freedom per device), where it is ≥ 1.1 SE beyond the bound (caught with probability ≥ 87 %). With 64
+devices the longest τ's 4·SE reached 10.6 % for one realisation. The long-τ terms also have their own
+powered proof on longer records in test_error_model_allan.py; this test proves the wiring through the
+physics at every rate and step.
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ import pytest
 from gyro_sim.device import load_device
 from gyro_sim.device.build import build_part
 
-DEVICES = 64
+DEVICES = 128
 CLUSTERS = 64
 OCTAVES = 4
 
@@ -86,6 +88,6 @@ def test_part_allan_deviation_is_the_configured_models(preset: str, rate_per_ban
     expected = reference_avar(taus, device.error_parameters, device.drift_noise["rate_noise_density"])
     ratio = avar.mean(axis=0) / expected
     se = avar.std(axis=0, ddof=1) / np.sqrt(DEVICES) / expected
-    power = np.where(np.arange(OCTAVES) < OCTAVES - 1, 0.06, 0.10)
+    power = np.where(np.arange(OCTAVES) < OCTAVES - 1, 0.06, 0.08)
     assert np.all(4.0 * se <= power), f"too few devices for the stated power: 4·SE = {4 * se}"
     assert np.all(np.abs(ratio - 1.0) <= 4.0 * se), f"{preset}: τ = {taus}\nratio = {ratio}\nSE = {se}"

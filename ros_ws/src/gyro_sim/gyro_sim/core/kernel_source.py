@@ -12,9 +12,10 @@ To read what runs for a configuration::
 
     .venv/bin/python -m gyro_sim.core.show_kernel --model ring --output-rate 200 --decimation 5
 
-The kernel advances every block of eight instances by K steps: per step, the felt rate (input times the
-sample's scale, bias, drift, held white noise, the sample's input-referred error; clipped to the full-scale
-range), the demodulation integrals and the new state
+The kernel advances every block of eight instances by K steps: per output sample, the stochastic error
+terms' innovations filter when it is set (one normal per sample drives it and the white noise); per step,
+the felt rate (input times the sample's scale, bias, drift, held white noise, the sample's input-referred
+error; clipped to the full-scale range), the demodulation integrals and the new state
 as polynomials in u = Ω/Ω_max (plus the Ω' term, Euler and slope within the step, a polynomial in u
 too, when any lane has a moving rate), the Butterworth section on
 the demodulated phasors, and per output sample the raw and calibrated rate and the quadrature.
@@ -24,7 +25,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-__all__ = ["LANES", "kernel_source"]
+__all__ = ["FILTER_ACCUMULATORS", "LANES", "kernel_source"]
 
 LANES = 8
 """Instances per block: one 512-bit vector of float64 (:mod:`gyro_sim.core.simd`). The one source of the
@@ -126,7 +127,8 @@ RENORMALISE_EVERY = {renormalise}
 def advance_blocks(
     buf, count, base, base_dot, base_shape, step_index0, step, rate_range, decimation, sos, nominal_re, nominal_im,
     inv_nominal, out_raw, out_rate, out_quad, out_sense, out_drive, out_sense_filtered, out_drive_filtered,
-    out_felt, carrier, rate_error, rate_scale,
+    out_felt, carrier, rate_error, rate_scale, filter_a, filter_gain, filter_sd,
+    filter_group,
 ):
     n_blocks = buf.shape[0]
     n_steps = base.shape[1]
@@ -143,6 +145,14 @@ def advance_blocks(
     want_drive_filtered = out_drive_filtered.shape[1] > 0
     has_error = rate_error.shape[1] > 0
     has_scale = rate_scale.shape[1] > 0
+    # One column: held over the whole call (a constant acceleration or temperature), read once per sample.
+    error_held = rate_error.shape[1] == 1
+    scale_held = rate_scale.shape[1] == 1
+    # The stochastic error terms in innovations form (gyro_sim.core.errors.innovations), driven by this
+    # sample's normal, which then stands for the white noise too (its noise_scale row is 0).
+    filtering = filter_sd.shape[1] > 0
+    filter_states = filter_a.shape[1]  # a multiple of the chunk (padded with states that stay 0)
+    one_group = filter_sd.shape[0] == 1
     inv_range = 1.0 / rate_range
     inv_decimation = 1.0 / decimation
     first_sample = step_index0 // decimation  # step_index0 is a whole number of output samples
@@ -156,11 +166,12 @@ def advance_blocks(
         prefer_wide_vectors()
         first = block * {lanes}
         lanes = min({lanes}, count - first)
-        noisy = False
+        noisy = filtering
         drifting = False
         for lane in range({lanes}):
             noisy = noisy or {noise_scale} != 0.0
             drifting = drifting or {drift_c} != 0.0
+{filter_constants}
         pending = 0
         m = 0
         for k in range(n_steps):
@@ -182,11 +193,41 @@ def advance_blocks(
             if pending == 0:
                 # The input-referred sensor error and scale of this output sample (held over its steps).
                 if has_error:
+                    column = 0 if error_held else m
                     for lane in range(lanes):
-                        {error} = rate_error[first + lane, m]
+                        {error} = rate_error[first + lane, column]
                 if has_scale:
+                    column = 0 if scale_held else m
                     for lane in range(lanes):
-                        {scale} = rate_scale[first + lane, m]
+                        {scale} = rate_scale[first + lane, column]
+                if filtering:
+                    sd = filter_sd[0, m]
+                    if one_group:
+{filter_variants}
+                    else:
+                        for lane in range(lanes):
+                            g = filter_group[first + lane]
+                            e = filter_sd[g, m] * d[{noise_row} + lane]
+                            y0 = 0.0
+                            y1 = 0.0
+                            y2 = 0.0
+                            y3 = 0.0
+                            for j in range(0, filter_states, 4):
+                                at = ({filter_row} + j) * {lanes} + lane
+                                x = d[at]
+                                y0 += x
+                                d[at] = filter_a[g, j] * x + filter_gain[g, m, j] * e
+                                x = d[at + {lanes}]
+                                y1 += x
+                                d[at + {lanes}] = filter_a[g, j + 1] * x + filter_gain[g, m, j + 1] * e
+                                x = d[at + 2 * {lanes}]
+                                y2 += x
+                                d[at + 2 * {lanes}] = filter_a[g, j + 2] * x + filter_gain[g, m, j + 2] * e
+                                x = d[at + 3 * {lanes}]
+                                y3 += x
+                                d[at + 3 * {lanes}] = filter_a[g, j + 3] * x + filter_gain[g, m, j + 3] * e
+                            y = e + ((y0 + y1) + (y2 + y3))
+                            {error} = ({error} if has_error else 0.0) + y
             if drifting:
                 t = (index + 0.5) * step
                 for lane in range({lanes}):
@@ -292,6 +333,44 @@ def advance_blocks(
 """
 
 
+FILTER_ACCUMULATORS = 4
+"""Partial sums of the filter's output: state j adds to sum j mod 4, then e + ((y0 + y1) + (y2 + y3)) (a
+single running sum is a chain of dependent multiply-adds, the kernel's slowest part). The standalone
+generator (gyro_sim.core.errors.innovations) sums in the same order."""
+
+
+def _filter_variants(rows: dict[str, int], capacity: int, chunk: int) -> str:
+    """The single-group filter, one fused loop over the lanes per padded state count (0, chunk, … capacity).
+
+    Per lane: the innovation e = √S·z, the output y = e + Σ_j x_j (the states are kept in the output's
+    basis, gyro_sim.core.errors.innovations), the states x_j ← a_j·x_j + g_j·e, and the sample's error row.
+    The decays a_j are loaded once per block (``_filter_constants``), the gains g_j once per sample. The
+    sum is plain additions, the updates multiply-adds: they run on different pipes.
+    """
+    lines = []
+    for count in range(0, capacity + 1, chunk):
+        lines.append(f"{'if' if count == 0 else 'elif'} filter_states == {count}:")
+        lines += [f"    k_{j} = filter_gain[0, m, {j}]" for j in range(count)]
+        lines.append(f"    for lane in range({LANES}):")
+        lines.append(f"        e = sd * {_row(rows['noise'])}")
+        lines += [f"        y{i} = 0.0" for i in range(FILTER_ACCUMULATORS)]
+        for j in range(count):
+            x = _row(rows[f"f{j}"])
+            y = f"y{j % FILTER_ACCUMULATORS}"
+            lines += [f"        x = {x}", f"        {y} += x", f"        {x} = a_{j} * x + k_{j} * e"]
+        error = _row(rows["error"])
+        lines.append("        y = e + ((y0 + y1) + (y2 + y3))")
+        lines.append(f"        {error} = ({error} if has_error else 0.0) + y")
+    return "\n".join(" " * 24 + line for line in lines)
+
+
+def _filter_constants(capacity: int) -> str:
+    lines = []
+    for j in range(capacity):
+        lines.append(f"a_{j} = filter_a[0, {j}] if filter_states > {j} else 0.0")
+    return "\n".join(" " * 8 + line for line in lines)
+
+
 def kernel_source(
     name: str,
     entries: Sequence[tuple[int, int, int, int]],
@@ -299,6 +378,7 @@ def kernel_source(
     map_start: int,
     parity: bool,
     renormalise_every: int,
+    filter_chunk: int,
 ) -> str:
     """Python source of ``advance_blocks`` for the map ``entries`` (term, power of u, state column, output row).
 
@@ -307,7 +387,12 @@ def kernel_source(
     curvature and cubic within the step.
     """
     r = {key: _row(index) for key, index in rows.items()}
+    capacity = sum(1 for key in rows if key.startswith("f") and key[1:].isdigit())
     return _TEMPLATE.format(
+        filter_variants=_filter_variants(rows, capacity, filter_chunk),
+        filter_constants=_filter_constants(capacity),
+        noise_row=rows["noise"] * LANES,
+        filter_row=rows["f0"],
         layout_name=name,
         entry_count=len(entries),
         order_count=len({p for t, p, _, _ in entries if t == 0}),

@@ -8,7 +8,9 @@ its own draw of one model. Per output sample and instance:
    seen by the instance's axis through the device's misalignment matrix, s·ΔT the datasheet scale-factor
    temperature coefficient, e the error of :class:`~gyro_sim.core.errors.ErrorModel` (bias instability,
    rate random walk, Gauss–Markov and turn-on bias, g-sensitivity, bias temperature coefficient), held
-   over the sample's integration steps like the white noise N, which the stepping kernel draws;
+   over the sample's integration steps like the white noise N. The random processes and N are drawn in
+   the stepping kernel in innovations form (:mod:`~gyro_sim.core.errors.innovations`, one normal per
+   instance and sample); the turn-on, g and temperature terms come from the error model;
 2. the resonator and the demodulator run exactly (:class:`~gyro_sim.core.simulator.GyroSimulator`); the
    resonator is retuned to the temperature (:func:`~gyro_sim.core.errors.resonator_parameters_at`: the
    modes' frequencies and Q and the per-device differential coefficient of the mismatch) whenever the
@@ -227,14 +229,10 @@ class GyroPart:
         self.errors = ErrorModel(population.noise_keys, parameters, turn_on_seed=turn_on_seed, rate_range=rate_range)
         p = self.errors.parameters
         # Which inputs the error model needs at all: a part without terms skips it (a node ticks at 200 Hz).
-        self._errors_active = any(
-            np.any(p[name] != 0.0)
-            for name in ("bias_instability", "rate_random_walk", "bias_stddev", "turn_on_bias_stddev")
-        )
+        self._turn_on = bool(np.any(p["turn_on_bias_stddev"] != 0.0))
         self._g_sensitive = any(np.any(p[f"g_sensitivity_{axis}"] != 0.0) for axis in "xyz")
         self._bias_thermal = bool(np.any(p["bias_temperature_coefficient"] != 0.0))
         self._scale_thermal = bool(np.any(p["scale_factor_temperature_coefficient"] != 0.0))
-        self._quantized = bool(np.any(p["quantization_step"] != 0.0))
         self.thermal = thermal or ResonatorThermalModel()
         self._thermal_physics = any(
             getattr(self.thermal, name) != 0.0
@@ -254,6 +252,15 @@ class GyroPart:
             if misalignment_stddev or misalignment is not None:
                 raise ValueError("misalignment applies to triads only (axes='xyz'); a single-axis device has none")
             self.misalignment = np.ones((self.devices, 1, 1))
+        self._connect_noise_filter()
+
+    def _connect_noise_filter(self) -> None:
+        # The random processes run inside the stepping kernel with the white noise (one normal per sample).
+        errors = self.errors
+        sim = self.simulator
+        sim.set_rate_noise_filter(
+            errors.stochastic_filter(sim.drift_noise["rate_noise_density"]) if errors.stochastic else None
+        )
 
     @property
     def output_rate(self) -> float:
@@ -269,6 +276,7 @@ class GyroPart:
         self.errors = ErrorModel(
             self.population.noise_keys, self.error_parameters, turn_on_seed=turn_on_seed, rate_range=self.rate_range
         )
+        self._connect_noise_filter()
 
     def _retune(self, temperature: float) -> None:
         if self._thermal_physics and abs(temperature - self.tuned_temperature) >= RETUNE_STEP:
@@ -354,11 +362,12 @@ class GyroPart:
         error = None
         accel = acceleration if self._g_sensitive else None
         bias_temp = temp if self._bias_thermal else None
-        if self._errors_active or accel is not None or bias_temp is not None:
-            error = self.errors.advance(samples, 1.0 / sim.output_rate, acceleration=accel, temperature=bias_temp)
+        if self._turn_on or accel is not None or bias_temp is not None:
+            error = self.errors.deterministic_error(int(samples), acceleration=accel, temperature=bias_temp)
         scale = None
         if temp is not None and self._scale_thermal:
-            scale = 1.0 + self.errors.scale_factor_error(temp, int(samples))
+            held = np.all(temp == temp[0])  # then one column, held over the call
+            scale = 1.0 + self.errors.scale_factor_error(temp[:1] if held else temp, 1 if held else int(samples))
         wanted = tuple(name for name in ("rate", "raw_rate", "felt_rate") if name in outputs)
         out = sim.advance(
             samples,
@@ -377,11 +386,7 @@ class GyroPart:
             if values is None:
                 published[name] = None
                 continue
-            if self._quantized:
-                staged, clipped = clip_and_quantize(values, lsb, self.rate_range)
-            else:
-                clipped = np.count_nonzero(np.abs(values) > self.rate_range, axis=1).astype(np.int64)
-                staged = np.clip(values, -self.rate_range, self.rate_range)
+            staged, clipped = clip_and_quantize(values, lsb, self.rate_range)
             if name == "rate":
                 saturated = clipped
             published[name] = staged.reshape(shape)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, fields
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -23,6 +23,8 @@ from gyro_sim.core.population import Population
 from gyro_sim.core.rate_profiles import RateProfile
 from gyro_sim.core.resonators import GyroStateSpace, state_space, validate_batch
 from gyro_sim.core.stepping import (
+    FILTER_CAPACITY,
+    FILTER_CHUNK,
     ROWS,
     LaneBlocks,
     MapLayout,
@@ -31,6 +33,9 @@ from gyro_sim.core.stepping import (
     skipped_coefficient_size,
 )
 
+if TYPE_CHECKING:  # errors.model imports this module: the filter's type only
+    from gyro_sim.core.errors.innovations import InnovationsFilter
+
 __all__ = ["DEFAULT_RATE_RANGE", "OUTPUTS", "RATE_OUTPUTS", "GyroOutput", "GyroSimulator", "rate_within_steps"]
 
 _PHASOR_OUTPUTS = ("sense_phasor", "drive_phasor", "sense_filtered", "drive_filtered")
@@ -38,6 +43,12 @@ RATE_OUTPUTS = ("rate", "raw_rate", "quadrature", "felt_rate")
 OUTPUTS = RATE_OUTPUTS + _PHASOR_OUTPUTS
 
 DEFAULT_RATE_RANGE = float(np.deg2rad(2000.0))  # rad/s: a common MEMS full-scale range, ±2000 °/s
+
+
+# The kernel's arguments when no noise filter is set (zero states, zero samples: the filter is off).
+_NO_FILTER_ROWS = np.zeros((1, 0))
+_NO_FILTER_GAIN = np.zeros((1, 0, 0))
+_NO_FILTER_GROUP = np.zeros(0, dtype=np.int64)
 
 
 @dataclass(frozen=True)
@@ -198,6 +209,7 @@ class GyroSimulator:
         # Whether the kernel's error / scale rows hold the last advance's values.
         self._error_held: bool = False
         self._scale_held: bool = False
+        self._noise_filter: InnovationsFilter | None = None
         self._write_drift_noise()
         blocks.set("sf_re", self.ratio_scale_factor.real)
         blocks.set("sf_im", self.ratio_scale_factor.imag)
@@ -286,10 +298,50 @@ class GyroSimulator:
         assert blocks is not None
         noise = self.drift_noise
         blocks.set("bias", noise["rate_bias"])
-        # One normal per output period, of variance 1/T (DriftNoiseParameters).
-        blocks.set("noise_scale", noise["rate_noise_density"] * np.sqrt(self.output_rate))
+        # One normal per output period, of variance 1/T (DriftNoiseParameters); with a noise filter set the
+        # white noise is one of the filter's terms, and the normal drives the filter.
+        if self._noise_filter is None:
+            blocks.set("noise_scale", noise["rate_noise_density"] * np.sqrt(self.output_rate))
+        else:
+            blocks.set("noise_scale", 0.0)
+            self._noise_filter.set_white_noise(noise["rate_noise_density"])
         blocks.set("drift_c", noise["drift_coefficient"])
         blocks.set("drift_a", noise["drift_exponent"])
+
+    def set_rate_noise_filter(self, noise_filter: InnovationsFilter | None) -> None:
+        """Draw the white noise with further stochastic rate errors, in innovations form, from the next sample.
+
+        ``noise_filter`` (:class:`~gyro_sim.core.errors.innovations.InnovationsFilter`, of this simulator's
+        instances) holds the other terms (flicker, Gauss–Markov bias, rate random walk); the simulator
+        gives it the population's white noise density N, and the kernel drives it with the sample's normal
+        from the filter's stream keys (one normal per instance and sample, as for the white noise alone).
+        The white noise keeps its law; its realisation is then the filter's. None: the white noise alone
+        again, from the population's noise keys.
+        """
+        blocks = self._blocks
+        assert blocks is not None
+        if noise_filter is not None and noise_filter.count != self.count:
+            raise ValueError(f"the noise filter has {noise_filter.count} instances; the simulator has {self.count}")
+        if noise_filter is not None and noise_filter.states > FILTER_CAPACITY:
+            raise ValueError(
+                f"the noise filter has {noise_filter.states} states; the kernel carries at most {FILTER_CAPACITY} "
+                "(a flicker band of about eight decades at most, with the Gauss–Markov bias and the random walk)"
+            )
+        previous = self._noise_filter
+        rows = blocks.block_rows("f0", FILTER_CAPACITY)
+        if previous is not None:  # the kernel held its states: hand them back
+            previous.state[:] = rows[:, : previous.states, :]
+        rows[:] = 0.0
+        if noise_filter is not None:
+            rows[:, : noise_filter.states, :] = noise_filter.state
+        self._noise_filter = noise_filter
+        blocks.set_keys(self.population.noise_keys if noise_filter is None else noise_filter.keys)
+        self._write_drift_noise()
+
+    @property
+    def rate_noise_filter(self) -> InnovationsFilter | None:
+        """The innovations filter of the stochastic rate errors, if one is set."""
+        return self._noise_filter
 
     def _discretize(self, ss: GyroStateSpace) -> None:
         # Under parameter drift the maps are rebuilt: start from the current degree, so that the kernel
@@ -449,11 +501,12 @@ class GyroSimulator:
             the others are None. With thousands of instances at 1 kHz, writing all eight arrays
             (96 bytes per instance and sample) costs several times the physics; ``RATE_OUTPUTS`` or just
             ``("rate",)`` keep a Monte Carlo run compute-bound.
-        rate_error : array of shape (N, samples), optional
+        rate_error : array of shape (N, samples) or (N, 1), optional
             Input-referred sensor error per instance and output sample [rad/s] (the IEEE 952 terms of
             :class:`~gyro_sim.core.errors.ErrorModel`): added to the rate the resonator feels, held over the
-            sample's integration steps like the white noise. ``felt_rate`` includes it.
-        rate_scale : array of shape (N, samples), optional
+            sample's integration steps like the white noise; one column is held over the call.
+            ``felt_rate`` includes it (and the noise filter's terms, :meth:`set_rate_noise_filter`).
+        rate_scale : array of shape (N, samples) or (N, 1), optional
             Input-referred scale factor per instance and output sample (dimensionless, 1 = none): the input
             rate and its within-step slope and shape terms are multiplied by it before the errors are added.
         """
@@ -489,7 +542,7 @@ class GyroSimulator:
             self._lanes.set("error", 0.0)
         if self._scale_held and scale.shape[1] == 0:
             self._lanes.set("scale", 1.0)
-        self._error_held = error.shape[1] > 0
+        self._error_held = error.shape[1] > 0 or self._noise_filter is not None
         self._scale_held = scale.shape[1] > 0
         if self.parameter_drift:
             parts = []
@@ -512,8 +565,8 @@ class GyroSimulator:
                         shape,
                         record_carrier,
                         wanted,
-                        error[:, held] if error.shape[1] else error,
-                        scale[:, held] if scale.shape[1] else scale,
+                        error[:, held] if error.shape[1] > 1 else error,
+                        scale[:, held] if scale.shape[1] > 1 else scale,
                     )
                 )
                 done += count
@@ -528,12 +581,15 @@ class GyroSimulator:
         return self._run(samples, base, base_dot, base_shape, record_carrier, wanted, error, scale)
 
     def _per_sample(self, name: str, values: ArrayLike | None, samples: int) -> NDArray[np.float64]:
-        """An (N, samples) per-instance, per-sample input as a C-contiguous array; (N, 0) when absent."""
+        """An (N, samples) or held (N, 1) input as a C-contiguous array; (N, 0) when absent."""
         if values is None:
             return np.empty((self.count, 0))
         array = np.ascontiguousarray(values, dtype=np.float64)
-        if array.shape != (self.count, samples):
-            raise ValueError(f"{name} has shape {array.shape}; expected ({self.count}, {samples}) (instances, samples)")
+        if array.shape not in ((self.count, samples), (self.count, 1)):
+            raise ValueError(
+                f"{name} has shape {array.shape}; expected ({self.count}, {samples}) (instances, samples) "
+                f"or ({self.count}, 1) (held over the call)"
+            )
         if not np.all(np.isfinite(array)):
             raise ValueError(f"{name} contains NaN or infinite values; every sample must be finite")
         return array
@@ -559,6 +615,17 @@ class GyroSimulator:
         arrays |= {name: array(name, np.complex128) for name in _PHASOR_OUTPUTS}
         carrier = np.empty((n, 2, steps if record_carrier else 0))
         nominal = self.nominal_scale_factor
+        noise_filter = self._noise_filter
+        if noise_filter is None or n == 0:
+            filter_a, filter_gain, filter_sd = _NO_FILTER_ROWS, _NO_FILTER_GAIN, _NO_FILTER_ROWS
+            filter_group = _NO_FILTER_GROUP
+        else:
+            # The kernel runs the filter's states four at a time: pad with states that stay 0.
+            decay, gain, filter_sd = noise_filter.coefficients(samples, 1.0 / self.output_rate)
+            padded = -(-noise_filter.states // FILTER_CHUNK) * FILTER_CHUNK - noise_filter.states
+            filter_a = np.pad(decay, ((0, 0), (0, padded)))
+            filter_gain = np.pad(gain, ((0, 0), (0, 0), (0, padded)))
+            filter_group = noise_filter.group
         self._kernel(
             self._lanes.buffer,
             n,
@@ -584,6 +651,10 @@ class GyroSimulator:
             carrier,
             np.ascontiguousarray(rate_error),
             np.ascontiguousarray(rate_scale),
+            filter_a,
+            filter_gain,
+            filter_sd,
+            filter_group,
         )
         first = self.step_index
         self.step_index += steps

@@ -37,7 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from gyro_sim.core import random_streams, simd
 from gyro_sim.core.discretization import SHAPE_DEGREES, DiscreteGyro, state_scaling
-from gyro_sim.core.kernel_source import LANES, kernel_source
+from gyro_sim.core.kernel_source import FILTER_ACCUMULATORS, LANES, kernel_source
 from gyro_sim.core.resonators import GyroStateSpace
 
 __all__ = [
@@ -54,7 +54,12 @@ __all__ = [
 
 RENORMALISE_EVERY = 1 << 16
 KERNEL_CACHE_ENV = "GYRO_SIM_KERNEL_CACHE"
-KERNEL_VERSION = 3  # part of the generated file's name: bump when the template's meaning changes
+KERNEL_VERSION = 4  # part of the generated file's name: bump when the template's meaning changes
+FILTER_CAPACITY = 24
+"""States of the innovations filter a kernel carries (gyro_sim.core.errors.innovations): a flicker band of
+up to about eight decades with the Gauss–Markov bias and the random walk. Padded to a multiple of FILTER_CHUNK
+(one generated loop per multiple)."""
+FILTER_CHUNK = FILTER_ACCUMULATORS  # the multi-group loop takes the partial sums' states four at a time
 
 _FIXED_ROWS = (
     # state: drive and sense positions and velocities, then (sin, cos) of the drive phase
@@ -74,6 +79,8 @@ _FIXED_ROWS = (
     # and the input-referred sensor error and scale of the current output sample (held over its steps)
     "noise", "spare", "drift", "base", "base_dot", "saturated", "error", "scale",
     "out_raw", "out_rate", "out_quad",
+    # the states of the stochastic error terms' innovations filter
+    *(f"f{j}" for j in range(FILTER_CAPACITY)),
 )  # fmt: skip
 ROWS = {name: index for index, name in enumerate(_FIXED_ROWS)}
 STATE_PARITY = (1, -1, 1, -1, 1, 1)  # drive x, sense y, drive v, sense v, oscillator sin, cos
@@ -128,7 +135,9 @@ class MapLayout:
         return f"degree{self.degree}_shape{shape}_{'parity' if self.parity else 'dense'}"
 
     def source(self) -> str:
-        return kernel_source(self.name, self.entries, ROWS, self.map_start, self.parity, RENORMALISE_EVERY)
+        return kernel_source(
+            self.name, self.entries, ROWS, self.map_start, self.parity, RENORMALISE_EVERY, FILTER_CHUNK
+        )
 
 
 def _symmetric_under_rate_reversal(
@@ -191,6 +200,11 @@ class LaneBlocks:
         """Whether rows ``names`` are all finite, per instance, shape (N,) (one pass over the fixed rows)."""
         rows = self._rows()[:, [ROWS[name] for name in names], :]  # (blocks, R, lanes)
         return np.isfinite(rows).all(axis=1).reshape(-1)[: self.count]
+
+    def block_rows(self, name: str, count: int) -> NDArray[np.float64]:
+        """A writable view of ``count`` consecutive rows from row ``name``, shape (blocks, count, lanes)."""
+        start = ROWS[name]
+        return self._rows()[:, start : start + count, :]
 
     def set(self, name: str, values: ArrayLike) -> None:
         """Set row ``name`` to ``values`` (scalar or shape (N,)); padding lanes copy instance 0."""

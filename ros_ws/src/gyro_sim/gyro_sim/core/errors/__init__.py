@@ -1,7 +1,8 @@
 """The IEEE 952 error terms of a gyroscope, per instance, exactly discretised (ROS-free).
 
 - :mod:`~gyro_sim.core.errors.model` — :data:`ERROR_MODEL_SPECS` and :class:`ErrorModel` (the advance).
-- :mod:`~gyro_sim.core.errors.processes` — exact sample-mean steps of Gauss–Markov, random walk, white.
+- :mod:`~gyro_sim.core.errors.processes` — the exact per-sample law of Gauss–Markov, random walk, white.
+- :mod:`~gyro_sim.core.errors.innovations` — that law drawn in innovations form, one normal per sample.
 - :mod:`~gyro_sim.core.errors.flicker` — bias instability as a fitted sum of Gauss–Markov processes.
 - :mod:`~gyro_sim.core.errors.thermal` — temperature coefficients and resonator parameters at T.
 - :mod:`~gyro_sim.core.errors.output_stage` — full-scale clipping and quantization.

@@ -16,10 +16,12 @@ a datasheet's °/√h is N·60·180/π). In :class:`~gyro_sim.core.simulator.Gyr
 drawn by the stepping kernel: a device's N goes there, and this model's ``rate_noise_density`` stays 0 so
 that it is not counted twice. It is here so that the model alone (and its Allan proof) is complete.
 
-Randomness: every process has its own counter-based stream keyed by the instance's noise key, the term,
-the pole and ``turn_on_seed`` (:mod:`~gyro_sim.core.errors.streams`; the flicker poles share theirs in
-pairs, exactly, see :mod:`~gyro_sim.core.errors.processes`); the state is kept between calls, so
-``advance(a + b)`` equals ``advance(a)`` followed by ``advance(b)`` bit for bit.
+Randomness: the stochastic terms (white, flicker, random walk, Gauss–Markov) are drawn together in
+innovations form (:mod:`~gyro_sim.core.errors.innovations`): one normal per instance and sample, from a
+counter-based stream keyed by the instance's noise key and ``turn_on_seed``
+(:mod:`~gyro_sim.core.errors.streams`), the same law as the processes drawn one by one. The turn-on bias
+has its own stream. The state is kept between calls, so ``advance(a + b)`` equals ``advance(a)`` followed
+by ``advance(b)`` bit for bit.
 """
 
 from __future__ import annotations
@@ -31,8 +33,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gyro_sim.core.errors.flicker import FlickerDesign, flicker_design
+from gyro_sim.core.errors.innovations import InnovationsFilter
 from gyro_sim.core.errors.output_stage import clip_and_quantize
-from gyro_sim.core.errors.processes import ErrorProcesses, GaussMarkovCoefficients, gauss_markov_initial
 from gyro_sim.core.errors.streams import start_keys
 from gyro_sim.core.errors.thermal import REFERENCE_TEMPERATURE
 from gyro_sim.core.parameters import DRIFT_NOISE_SPECS, ParameterSpec, check_count, check_range
@@ -187,35 +189,56 @@ class ErrorModel:
                 f"{p['flicker_band_low'][0]} s"
             )
         self.flicker: FlickerDesign | None = None
-        sigmas, taus, keys = [], [], []
+        sigmas, taus = [], []
         if n and np.any(p["bias_instability"] > 0.0):
             self.flicker = flicker_design(float(p["flicker_band_low"][0]), float(p["flicker_band_high"][0]))
-            for j, (tau_j, unit) in enumerate(
-                zip(self.flicker.correlation_times, self.flicker.unit_variances, strict=True)
-            ):
+            for tau_j, unit in zip(self.flicker.correlation_times, self.flicker.unit_variances, strict=True):
                 if unit > 0.0:
                     sigmas.append(p["bias_instability"] * np.sqrt(unit))
                     taus.append(np.full(n, tau_j))
-                    keys.append(start_keys(self.noise_keys, "flicker", self.turn_on_seed, j))
-        flicker_poles = len(sigmas)  # processes 0 … F − 1; the correlated bias, if on, comes last
-        if np.any(p["bias_stddev"] > 0.0):
+        self.flicker_poles = len(sigmas)  # processes 0 … F − 1; the correlated bias, if on, comes last
+        self._correlated = bool(np.any(p["bias_stddev"] > 0.0))
+        if self._correlated:
             sigmas.append(p["bias_stddev"])
             taus.append(p["bias_correlation_time"])
-            keys.append(start_keys(self.noise_keys, "gauss_markov", self.turn_on_seed))
         self._gm_sigma = np.stack(sigmas, axis=1) if sigmas else np.zeros((n, 0))
         self._gm_tau = np.stack(taus, axis=1) if taus else np.ones((n, 0))
-        self._gm_keys = np.ascontiguousarray(np.stack(keys, axis=1) if keys else np.zeros((n, 0), np.uint64))
-        self._processes = ErrorProcesses(
-            self._gm_keys,
-            gauss_markov_initial(self._gm_keys, self._gm_sigma),
-            start_keys(self.noise_keys, "rate_random_walk", self.turn_on_seed),
-            start_keys(self.noise_keys, "white", self.turn_on_seed),
-            flicker_poles=flicker_poles,
-        )
+        self._filter = self.stochastic_filter(p["rate_noise_density"])
+        self._state_draws = 0
         turn_on_normal = standard_normals(start_keys(self.noise_keys, "turn_on", self.turn_on_seed), 0, 1)[:, 0]
         self.turn_on_bias = p["turn_on_bias_stddev"] * turn_on_normal
         self.sample_index = 0
-        self._step: float | None = None
+
+    @property
+    def stochastic(self) -> bool:
+        """Whether any random process (bias instability, random walk, Gauss–Markov bias) is on."""
+        p = self.parameters
+        return bool(self._gm_sigma.shape[1] or np.any(p["rate_random_walk"] > 0.0))
+
+    @property
+    def deterministic(self) -> bool:
+        """Whether the turn-on bias, g-sensitivity or the bias temperature coefficient is on."""
+        p = self.parameters
+        return any(
+            np.any(p[name] != 0.0)
+            for name in ("turn_on_bias_stddev", "bias_temperature_coefficient", *(f"g_sensitivity_{a}" for a in "xyz"))
+        )
+
+    def stochastic_filter(self, white_noise_density: ArrayLike) -> InnovationsFilter:
+        """A new innovations filter of this power-on's random processes with white noise N [rad/s/√Hz].
+
+        The filter starts at the power-on (the processes' stationary start, the random walk at 0); its
+        stream is keyed by the instances' noise keys and ``turn_on_seed``. :class:`GyroPart` gives one to
+        its simulator, with the population's N.
+        """
+        p = self.parameters
+        return InnovationsFilter(
+            start_keys(self.noise_keys, "innovations", self.turn_on_seed),
+            self._gm_sigma,
+            self._gm_tau,
+            p["rate_random_walk"],
+            np.broadcast_to(np.asarray(white_noise_density, dtype=np.float64), (self.count,)),
+        )
 
     @classmethod
     def for_population(
@@ -228,26 +251,29 @@ class ErrorModel:
     def count(self) -> int:
         return int(self.noise_keys.size)
 
-    @property
-    def gauss_markov_state(self) -> NDArray[np.float64]:
-        """Current Gauss–Markov bias b_GM at the end of the last sample [rad/s], shape (N,) (a copy)."""
-        if self._gm_sigma.shape[1] == 0 or not np.any(self.parameters["bias_stddev"] > 0.0):
+    def _draw_states(self) -> NDArray[np.float64]:
+        keys = start_keys(self.noise_keys, "conditional_state", self.turn_on_seed, self._state_draws)
+        self._state_draws += 1
+        return self._filter.draw_states(standard_normals(keys, 0, self._filter.states))
+
+    def draw_gauss_markov_state(self) -> NDArray[np.float64]:
+        """Draw the Gauss–Markov bias b_GM at the end of the last sample [rad/s], shape (N,).
+
+        The processes are drawn in innovations form, which keeps only their conditional means: this draws
+        every state from its conditional law given the samples so far and conditions the samples that
+        follow on the draw (:meth:`InnovationsFilter.draw_states`), so the joint law of the states drawn
+        and of all samples is exact. It changes the realisation of the samples that follow.
+        """
+        if not self._correlated:
             return np.zeros(self.count)
-        return self._processes.gauss_markov_state[:, -1]
+        return self._draw_states()[:, self._gm_sigma.shape[1] - 1]
 
-    @property
-    def rate_random_walk_state(self) -> NDArray[np.float64]:
-        """Current rate random walk r at the end of the last sample [rad/s], shape (N,) (a copy)."""
-        return self._processes.walk_state
-
-    def _set_step(self, dt: float) -> None:
-        if self._step != dt:
-            p = self.parameters
-            coefficients = GaussMarkovCoefficients(self._gm_sigma, self._gm_tau, dt)
-            self._processes.set_step(
-                coefficients, p["rate_random_walk"] * np.sqrt(dt), p["rate_noise_density"] / np.sqrt(dt)
-            )
-            self._step = dt
+    def draw_rate_random_walk_state(self) -> NDArray[np.float64]:
+        """Draw the rate random walk r at the end of the last sample [rad/s], shape (N,) (as
+        :meth:`draw_gauss_markov_state`)."""
+        if not self._filter.walking:
+            return np.zeros(self.count)
+        return self._draw_states()[:, -1]
 
     def _per_sample(
         self, name: str, value: ArrayLike | None, samples: int, trailing: tuple[int, ...] = ()
@@ -285,13 +311,30 @@ class ErrorModel:
         h = check_range("dt", dt, 0.0, None, min_inclusive=False, unit="s")
         accel = self._per_sample("acceleration", acceleration, samples, (3,))
         temp = self._per_sample("temperature", temperature, samples)
-        p = self.parameters
         out = np.zeros((self.count, samples))
-        self._set_step(h)
-        self._processes.advance(self.sample_index, samples, out)
+        self._filter.advance(self.sample_index, samples, h, out)
         self.sample_index += samples
-        out += self.turn_on_bias[:, None]
+        out += self.deterministic_error(samples, acceleration=accel, temperature=temp)
+        return out
+
+    def deterministic_error(
+        self, samples: int, *, acceleration: ArrayLike | None = None, temperature: ArrayLike | None = None
+    ) -> NDArray[np.float64]:
+        """Turn-on bias, g-sensitivity and bias temperature term of the next samples [rad/s].
+
+        Shape (N, samples), or (N, 1) when every input is held over the call (a constant acceleration
+        and temperature): the same value for every sample. Arguments as for :meth:`advance`.
+        """
+        accel = self._per_sample("acceleration", acceleration, samples, (3,))
+        temp = self._per_sample("temperature", temperature, samples)
+        p = self.parameters
+        accel_held = accel is None or accel.ndim == 1 or (accel.ndim == 2 and np.all(accel == accel[:1]))
+        temp_held = temp is None or temp.ndim == 0 or _held(temp).shape == (1,)
+        columns = 1 if accel_held and temp_held else samples
+        out = np.repeat(self.turn_on_bias[:, None], columns, axis=1)
         if accel is not None:
+            if accel_held:
+                accel = accel.reshape(-1, 3)[0]
             g = np.stack([p[f"g_sensitivity_{axis}"] for axis in _G_AXES], axis=1)  # (N, 3)
             if accel.ndim == 1:
                 out += (g @ accel)[:, None]
@@ -300,7 +343,8 @@ class ErrorModel:
             else:
                 out += np.einsum("ij,itj->it", g, accel)
         if temp is not None:
-            out += p["bias_temperature_coefficient"][:, None] * (_held(temp) - p["reference_temperature"][:, None])
+            held = temp.reshape(-1)[:1] if temp_held else _held(temp)
+            out += p["bias_temperature_coefficient"][:, None] * (held - p["reference_temperature"][:, None])
         return out
 
     def scale_factor_error(self, temperature: ArrayLike | None, samples: int) -> NDArray[np.float64]:

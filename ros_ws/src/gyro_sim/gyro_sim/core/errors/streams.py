@@ -29,6 +29,8 @@ TERM_SALTS: dict[str, np.uint64] = {
     "turn_on": np.uint64(0xE7707D4F0B1A0005),
     "thermal": np.uint64(0xE770DE47A0C00006),
     "misalignment": np.uint64(0xE7703A1C0A550007),
+    "innovations": np.uint64(0xE7701440A7100008),
+    "conditional_state": np.uint64(0xE770C0D5A7E00009),
 }
 
 
