@@ -90,17 +90,20 @@ def _no_deterministic_terms(device: str) -> dict[str, float]:
     return parameters
 
 
-@pytest.mark.parametrize("axes", ["z", "xyz"])
-def test_the_kernel_draws_what_the_error_model_draws(axes: str) -> None:
+@pytest.mark.parametrize(("axes", "band_high"), [("z", 1000.0), ("xyz", 1000.0), ("z", 1e5)])
+def test_the_kernel_draws_what_the_error_model_draws(axes: str, band_high: float) -> None:
     """The stepping kernel's copy of the filter (part felt rate at zero input) against ErrorModel.advance
-    with the same keys and N, in calls of 300 and 400 samples; the single-group path, then two groups
-    (the population's N changed for half the instances at run time, the gather path).
+    with the same keys and N, in calls of 300 and 400 samples; one group (12 states, the kernel's unrolled
+    code; 16 with the band to 1e5 s, its loop), then two groups (the population's N changed for half the
+    instances at run time, the loop).
 
     Both run the same recursion in the same order, so they agree to rounding (a defect in either copy,
     a wrong state, gain or sample index, is of the size of the samples themselves).
     """
     device = load_device("adis16495")
-    parameters = dict(_no_deterministic_terms("adis16495"), bias_stddev=2e-4, bias_correlation_time=0.05)
+    parameters = dict(
+        _no_deterministic_terms("adis16495"), bias_stddev=2e-4, bias_correlation_time=0.05, flicker_band_high=band_high
+    )
     part = build_part(dataclasses.replace(device, error_parameters=parameters), 6, seed=5, axes=axes)
     count = part.population.count
     white = part.simulator.drift_noise["rate_noise_density"].copy()
@@ -111,7 +114,9 @@ def test_the_kernel_draws_what_the_error_model_draws(axes: str) -> None:
     assert felt is not None
     expected = model.advance(300, h)
     np.testing.assert_allclose(felt.reshape(count, -1), expected, rtol=0.0, atol=1e-12 * np.abs(expected).max())
-    assert part.simulator.rate_noise_filter is not None and part.simulator.rate_noise_filter.groups == 1
+    noise_filter = part.simulator.rate_noise_filter
+    assert noise_filter is not None and noise_filter.groups == 1
+    assert noise_filter.states == (12 if band_high == 1000.0 else 16)
 
     changed = np.where(np.arange(count) % 2 == 0, 2.0 * white, white)
     part.simulator.update_drift_noise({"rate_noise_density": changed})

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-__all__ = ["FILTER_ACCUMULATORS", "LANES", "kernel_source"]
+__all__ = ["FILTER_ACCUMULATORS", "LANES", "UNROLLED_FILTER_STATES", "kernel_source"]
 
 LANES = 8
 """Instances per block: one 512-bit vector of float64 (:mod:`gyro_sim.core.simd`). The one source of the
@@ -152,7 +152,9 @@ def advance_blocks(
     # sample's normal, which then stands for the white noise too (its noise_scale row is 0).
     filtering = filter_sd.shape[1] > 0
     filter_states = filter_a.shape[1]  # a multiple of the chunk (padded with states that stay 0)
-    one_group = filter_sd.shape[0] == 1
+    # One group of UNROLLED_FILTER_STATES (padded) states: straight-line SIMD code; otherwise a loop
+    # per lane (any size, any number of groups).
+    one_group = filter_sd.shape[0] == 1 and filter_states == {unrolled}
     inv_range = 1.0 / rate_range
     inv_decimation = 1.0 / decimation
     first_sample = step_index0 // decimation  # step_index0 is a whole number of output samples
@@ -203,7 +205,7 @@ def advance_blocks(
                 if filtering:
                     sd = filter_sd[0, m]
                     if one_group:
-{filter_variants}
+{filter_unrolled}
                     else:
                         for lane in range(lanes):
                             g = filter_group[first + lane]
@@ -333,34 +335,36 @@ def advance_blocks(
 """
 
 
+UNROLLED_FILTER_STATES = 12
+"""Filter size spelled out in the kernel as straight-line SIMD code (smaller filters are padded to it):
+the default flicker band (10 poles) with the Gauss–Markov bias and the random walk. Larger filters, and
+filters of several parameter groups, run a loop per lane. Each unrolled state costs compile time."""
+
 FILTER_ACCUMULATORS = 4
 """Partial sums of the filter's output: state j adds to sum j mod 4, then e + ((y0 + y1) + (y2 + y3)) (a
 single running sum is a chain of dependent multiply-adds, the kernel's slowest part). The standalone
 generator (gyro_sim.core.errors.innovations) sums in the same order."""
 
 
-def _filter_variants(rows: dict[str, int], capacity: int, chunk: int) -> str:
-    """The single-group filter, one fused loop over the lanes per padded state count (0, chunk, … capacity).
+def _filter_unrolled(rows: dict[str, int]) -> str:
+    """The single-group filter of UNROLLED_FILTER_STATES states: one fused loop over the lanes.
 
     Per lane: the innovation e = √S·z, the output y = e + Σ_j x_j (the states are kept in the output's
     basis, gyro_sim.core.errors.innovations), the states x_j ← a_j·x_j + g_j·e, and the sample's error row.
     The decays a_j are loaded once per block (``_filter_constants``), the gains g_j once per sample. The
     sum is plain additions, the updates multiply-adds: they run on different pipes.
     """
-    lines = []
-    for count in range(0, capacity + 1, chunk):
-        lines.append(f"{'if' if count == 0 else 'elif'} filter_states == {count}:")
-        lines += [f"    k_{j} = filter_gain[0, m, {j}]" for j in range(count)]
-        lines.append(f"    for lane in range({LANES}):")
-        lines.append(f"        e = sd * {_row(rows['noise'])}")
-        lines += [f"        y{i} = 0.0" for i in range(FILTER_ACCUMULATORS)]
-        for j in range(count):
-            x = _row(rows[f"f{j}"])
-            y = f"y{j % FILTER_ACCUMULATORS}"
-            lines += [f"        x = {x}", f"        {y} += x", f"        {x} = a_{j} * x + k_{j} * e"]
-        error = _row(rows["error"])
-        lines.append("        y = e + ((y0 + y1) + (y2 + y3))")
-        lines.append(f"        {error} = ({error} if has_error else 0.0) + y")
+    count = UNROLLED_FILTER_STATES
+    lines = [f"k_{j} = filter_gain[0, m, {j}]" for j in range(count)]
+    lines.append(f"for lane in range({LANES}):")
+    lines.append(f"    e = sd * {_row(rows['noise'])}")
+    lines += [f"    y{i} = 0.0" for i in range(FILTER_ACCUMULATORS)]
+    for j in range(count):
+        x = _row(rows[f"f{j}"])
+        lines += [f"    x = {x}", f"    y{j % FILTER_ACCUMULATORS} += x", f"    {x} = a_{j} * x + k_{j} * e"]
+    error = _row(rows["error"])
+    lines.append("    y = e + ((y0 + y1) + (y2 + y3))")
+    lines.append(f"    {error} = ({error} if has_error else 0.0) + y")
     return "\n".join(" " * 24 + line for line in lines)
 
 
@@ -378,7 +382,6 @@ def kernel_source(
     map_start: int,
     parity: bool,
     renormalise_every: int,
-    filter_chunk: int,
 ) -> str:
     """Python source of ``advance_blocks`` for the map ``entries`` (term, power of u, state column, output row).
 
@@ -387,10 +390,10 @@ def kernel_source(
     curvature and cubic within the step.
     """
     r = {key: _row(index) for key, index in rows.items()}
-    capacity = sum(1 for key in rows if key.startswith("f") and key[1:].isdigit())
     return _TEMPLATE.format(
-        filter_variants=_filter_variants(rows, capacity, filter_chunk),
-        filter_constants=_filter_constants(capacity),
+        filter_unrolled=_filter_unrolled(rows),
+        unrolled=UNROLLED_FILTER_STATES,
+        filter_constants=_filter_constants(UNROLLED_FILTER_STATES),
         noise_row=rows["noise"] * LANES,
         filter_row=rows["f0"],
         layout_name=name,

@@ -18,6 +18,7 @@ from threadpoolctl import threadpool_limits
 
 from gyro_sim.core.demodulation import lowpass_section
 from gyro_sim.core.discretization import MIN_SAMPLES_PER_PERIOD, DiscreteGyro, discretize
+from gyro_sim.core.kernel_source import UNROLLED_FILTER_STATES
 from gyro_sim.core.parameters import DRIFT_NOISE_SPECS, check_count, check_range
 from gyro_sim.core.population import Population
 from gyro_sim.core.rate_profiles import RateProfile
@@ -620,9 +621,12 @@ class GyroSimulator:
             filter_a, filter_gain, filter_sd = _NO_FILTER_ROWS, _NO_FILTER_GAIN, _NO_FILTER_ROWS
             filter_group = _NO_FILTER_GROUP
         else:
-            # The kernel runs the filter's states four at a time: pad with states that stay 0.
+            # Padded with states that stay 0: to the kernel's unrolled size, or to whole chunks of its loop.
             decay, gain, filter_sd = noise_filter.coefficients(samples, 1.0 / self.output_rate)
-            padded = -(-noise_filter.states // FILTER_CHUNK) * FILTER_CHUNK - noise_filter.states
+            size = noise_filter.states
+            padded = (
+                UNROLLED_FILTER_STATES if size <= UNROLLED_FILTER_STATES else -(-size // FILTER_CHUNK) * FILTER_CHUNK
+            ) - size
             filter_a = np.pad(decay, ((0, 0), (0, padded)))
             filter_gain = np.pad(gain, ((0, 0), (0, 0), (0, padded)))
             filter_group = noise_filter.group

@@ -57,8 +57,8 @@ KERNEL_CACHE_ENV = "GYRO_SIM_KERNEL_CACHE"
 KERNEL_VERSION = 4  # part of the generated file's name: bump when the template's meaning changes
 FILTER_CAPACITY = 24
 """States of the innovations filter a kernel carries (gyro_sim.core.errors.innovations): a flicker band of
-up to about eight decades with the Gauss–Markov bias and the random walk. Padded to a multiple of FILTER_CHUNK
-(one generated loop per multiple)."""
+up to about eight decades with the Gauss–Markov bias and the random walk. Padded to a multiple of FILTER_CHUNK;
+the sizes of kernel_source.UNROLLED_FILTER_STATES run as straight-line SIMD code."""
 FILTER_CHUNK = FILTER_ACCUMULATORS  # the multi-group loop takes the partial sums' states four at a time
 
 _FIXED_ROWS = (
@@ -135,9 +135,7 @@ class MapLayout:
         return f"degree{self.degree}_shape{shape}_{'parity' if self.parity else 'dense'}"
 
     def source(self) -> str:
-        return kernel_source(
-            self.name, self.entries, ROWS, self.map_start, self.parity, RENORMALISE_EVERY, FILTER_CHUNK
-        )
+        return kernel_source(self.name, self.entries, ROWS, self.map_start, self.parity, RENORMALISE_EVERY)
 
 
 def _symmetric_under_rate_reversal(
