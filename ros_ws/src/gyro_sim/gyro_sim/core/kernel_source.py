@@ -174,6 +174,15 @@ def advance_blocks(
             noisy = noisy or {noise_scale} != 0.0
             drifting = drifting or {drift_c} != 0.0
 {filter_constants}
+        # A held error or scale is written once per call: the error into its base row when the filter
+        # adds to it per sample, else straight into the error row.
+        if error_held:
+            for lane in range(lanes):
+                {error_base} = rate_error[first + lane, 0]
+                {error} = rate_error[first + lane, 0]
+        if scale_held:
+            for lane in range(lanes):
+                {scale} = rate_scale[first + lane, 0]
         pending = 0
         m = 0
         for k in range(n_steps):
@@ -194,14 +203,13 @@ def advance_blocks(
                         {noise} = {spare}
             if pending == 0:
                 # The input-referred sensor error and scale of this output sample (held over its steps).
-                if has_error:
-                    column = 0 if error_held else m
+                if has_error and not error_held:
                     for lane in range(lanes):
-                        {error} = rate_error[first + lane, column]
-                if has_scale:
-                    column = 0 if scale_held else m
+                        {error_base} = rate_error[first + lane, m]
+                        {error} = rate_error[first + lane, m]
+                if has_scale and not scale_held:
                     for lane in range(lanes):
-                        {scale} = rate_scale[first + lane, column]
+                        {scale} = rate_scale[first + lane, m]
                 if filtering:
                     sd = filter_sd[0, m]
                     if one_group:
@@ -229,7 +237,7 @@ def advance_blocks(
                                 y3 += x
                                 d[at + 3 * {lanes}] = filter_a[g, j + 3] * x + filter_gain[g, m, j + 3] * e
                             y = e + ((y0 + y1) + (y2 + y3))
-                            {error} = ({error} if has_error else 0.0) + y
+                            {error} = ({error_base} if has_error else 0.0) + y
             if drifting:
                 t = (index + 0.5) * step
                 for lane in range({lanes}):
@@ -364,7 +372,7 @@ def _filter_unrolled(rows: dict[str, int]) -> str:
         lines += [f"    x = {x}", f"    y{j % FILTER_ACCUMULATORS} += x", f"    {x} = a_{j} * x + k_{j} * e"]
     error = _row(rows["error"])
     lines.append("    y = e + ((y0 + y1) + (y2 + y3))")
-    lines.append(f"    {error} = ({error} if has_error else 0.0) + y")
+    lines.append(f"    {error} = ({_row(rows['error_base'])} if has_error else 0.0) + y")
     return "\n".join(" " * 24 + line for line in lines)
 
 

@@ -76,8 +76,9 @@ _FIXED_ROWS = (
     # per-instance constants
     "bias", "noise_scale", "drift_c", "drift_a", "sf_re", "sf_im", "inv_sf_sq", "rest_re", "rest_im", "key",
     # scratch: the held noise normal and its pair, drift, per-instance input rate, saturation count,
-    # and the input-referred sensor error and scale of the current output sample (held over its steps)
-    "noise", "spare", "drift", "base", "base_dot", "saturated", "error", "scale",
+    # and the input-referred sensor error and scale of the current output sample (held over its steps),
+    # the error's part from the caller when the filter adds its own
+    "noise", "spare", "drift", "base", "base_dot", "saturated", "error", "scale", "error_base",
     "out_raw", "out_rate", "out_quad",
     # the states of the stochastic error terms' innovations filter
     *(f"f{j}" for j in range(FILTER_CAPACITY)),
