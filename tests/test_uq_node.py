@@ -12,7 +12,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +26,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rclpy.context import Context
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.signals import SignalHandlerOptions
 from rosbags.highlevel import AnyReader
@@ -35,6 +35,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64MultiArray
 
+from gyro_sim.messages import true_parameters_status
 from gyro_uq.bag import BagReader
 from gyro_uq.demo import DemoOptions, DemoResult, run_demo
 from gyro_uq.online.messages import ENSEMBLE_FIELDS, INSTANCE_FIELDS, STATUS_NAME, multiarray_to_table
@@ -272,8 +273,13 @@ def publisher_node() -> Iterator[Node]:
     rclpy.try_shutdown(context=context)
 
 
-def publish_samples(node: Node, seconds: float, namespaces: list[str]) -> int:
-    """Imu + truth at 200 Hz on the emulator's topic names; returns the samples published per instance."""
+def publish_samples(
+    node: Node, seconds: float, namespaces: list[str], during: tuple[float, Callable[[], None]] | None = None
+) -> int:
+    """Imu + truth at 200 Hz on the emulator's topic names; returns the samples published per instance.
+
+    ``during`` (t, action): ``action()`` once t [s] after the first sample (e.g. announce true_parameters late).
+    """
     qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
     imu = [node.create_publisher(Imu, f"/{ns}/imu/data", qos) for ns in namespaces]
     truth = node.create_publisher(Vector3Stamped, f"/{namespaces[0]}/truth/angular_velocity", qos)
@@ -283,6 +289,9 @@ def publish_samples(node: Node, seconds: float, namespaces: list[str]) -> int:
     k = 0
     start_wall = time.monotonic()
     while time.monotonic() - start_wall < seconds:
+        if during is not None and time.monotonic() - start_wall >= during[0]:
+            during[1]()
+            during = None
         k += 1
         stamp = t0 + k * 5_000_000
         msg = Imu()
@@ -346,10 +355,6 @@ def test_sigkill_while_recording_leaves_every_chunk_written_before(publisher_nod
 
 
 def test_gyro_record_stores_true_parameters_as_metadata_records(publisher_node: Node, tmp_path: Path) -> None:
-    from rclpy.qos import DurabilityPolicy
-
-    from gyro_sim.messages import true_parameters_status
-
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     publishers = []
     for i in range(2):
@@ -402,6 +407,37 @@ def values_of(status: DiagnosticStatus) -> dict[str, str]:
     return {kv.key: kv.value for kv in status.values}
 
 
+def runs_on_its_own(s: DiagnosticStatus, segment: str) -> bool:
+    """A status of ``segment`` past 400 samples with nothing lost but, at most, each stream's first sample.
+
+    That one loss is real and not the node's: the emulator publishes from its first tick, and a writer that
+    matches the node's reader a moment after the others never delivers that tick's sample (seen on a loaded
+    machine, nothing held: "data: 1 missing_start, 1 unmatched; truth: 1 missing_start"). A gap, silence,
+    duplicates, late samples or more at the start fail.
+    """
+    v = values_of(s)
+    count = {k: int(n) for k, n in v.items() if k.startswith(("data.", "truth.")) and n.isdigit()}
+    if v.get("segment") != segment or count.get("data.received", 0) <= 400:
+        return False
+    if s.level == DiagnosticStatus.OK:
+        return True
+    elsewhere = ("data.missing", "data.silent", "data.duplicates", "data.late", "truth.missing", "truth.silent")
+    return (
+        s.level == DiagnosticStatus.WARN
+        and "silent" not in s.message
+        and not any(count.get(k, 0) for k in elsewhere)
+        and count.get("data.missing_start", 0) <= 2  # one per instance
+        and count.get("truth.missing_start", 0) <= 1
+        and count.get("data.unmatched", 0) <= 2  # the data samples of the tick the truth lacks
+    )
+
+
+def counters_of(statuses: list[DiagnosticStatus]) -> list[Any]:
+    """The last two statuses' level, message and counters, for a failure message."""
+    shown = ("segment", "data.", "truth.")
+    return [(s.level, s.message, {k: v for k, v in values_of(s).items() if k.startswith(shown)}) for s in statuses][-2:]
+
+
 def test_a_killed_emulator_is_reported_silent_then_dead_and_a_restart_starts_a_new_segment(
     publisher_node: Node, tmp_path: Path
 ) -> None:
@@ -413,17 +449,16 @@ def test_a_killed_emulator_is_reported_silent_then_dead_and_a_restart_starts_a_n
                tmp_path / "uq.log")  # fmt: skip
     emulator = start([*EMULATOR, "--ros-args", "-p", "instances:=2"], tmp_path / "emulator.log")
     try:
-        ok = spin_until(publisher_node, lambda: any(
-            s.level == DiagnosticStatus.OK and int(values_of(s).get("data.received", 0)) > 400 for s in statuses
-        ), 60.0)  # fmt: skip
-        assert ok, (tmp_path / "uq.log").read_text() + (tmp_path / "emulator.log").read_text()
+        ok = spin_until(publisher_node, lambda: any(runs_on_its_own(s, "0") for s in statuses), 60.0)
+        assert ok, [(tmp_path / "uq.log").read_text(), (tmp_path / "emulator.log").read_text(), *counters_of(statuses)]
         os.killpg(emulator.pid, signal.SIGKILL)
         emulator.wait(timeout=TIMEOUT_S)
         killed = len(statuses)
         assert spin_until(publisher_node, lambda: any(s.level == DiagnosticStatus.ERROR for s in statuses[killed:]),
                           15.0), [s.message for s in statuses[killed:]]  # fmt: skip
         after = statuses[killed:]
-        first_warn = next(i for i, s in enumerate(after) if s.level == DiagnosticStatus.WARN)
+        # The first silence report (a start loss may have made the status WARN before the kill).
+        first_warn = next(i for i, s in enumerate(after) if s.level == DiagnosticStatus.WARN and "silent" in s.message)
         first_error = next(i for i, s in enumerate(after) if s.level == DiagnosticStatus.ERROR)
         assert first_warn < first_error and "silent" in after[first_warn].message
         assert "dead" in after[first_error].message
@@ -435,22 +470,14 @@ def test_a_killed_emulator_is_reported_silent_then_dead_and_a_restart_starts_a_n
         emulator = restarted
         mark = len(statuses)
 
-        # Segment 1 must run on its own (its own counts, no silence carried over). Known limit: the new
-        # segment starts when the restarted emulator's true_parameters arrive, and its first sample can win
-        # that race (seen on a loaded machine: "1 missing_start, 1 unmatched"), so at most one sample at the
-        # segment's start may be reported lost; anything more fails.
-        def segment_one_runs(s: DiagnosticStatus) -> bool:
-            v = values_of(s)
-            if v.get("segment") != "1" or int(v.get("data.received", 0)) <= 400:
-                return False
-            return s.level == DiagnosticStatus.OK or (
-                s.level == DiagnosticStatus.WARN and int(v.get("data.lost", 0)) <= 2 and "silent" not in s.message
-            )
-
-        assert spin_until(publisher_node, lambda: any(segment_one_runs(s) for s in statuses[mark:]), 60.0), [
-            (s.level, s.message, {k: v for k, v in values_of(s).items() if k.startswith(("segment", "data."))})
-            for s in statuses[mark:]
-        ][-2:]
+        # Segment 1 must run on its own (its own counts, no silence carried over) with every sample the node
+        # received of the new run. Those may arrive before its true_parameters (on a loaded machine they did,
+        # and the run was merged into segment 0, 2820 missing); the node holds them for the new segment
+        # (restart_hold; the race forced in the next test, with no tolerance). The one loss allowed is the
+        # emulator's own at its start (runs_on_its_own).
+        assert spin_until(publisher_node, lambda: any(runs_on_its_own(s, "1") for s in statuses[mark:]), 60.0), (
+            counters_of(statuses[mark:])
+        )
     except BaseException:
         os.killpg(uq.pid, signal.SIGKILL)
         raise
@@ -464,6 +491,98 @@ def test_a_killed_emulator_is_reported_silent_then_dead_and_a_restart_starts_a_n
     ended = summary["earlier_segments"][0]
     assert ended["loss"]["data"]["silent"] > 2 * 200 * 3.0 * 0.9 and not ended["lossless"]
     assert summary["loss"]["data"]["received"] > 400
+
+
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+PAIR = ["gyro_000", "gyro_001"]
+
+
+def announce(node: Node, namespaces: list[str]) -> list[Any]:
+    """An emulator process's true_parameters: new transient-local writers, one per instance (as at its start)."""
+    publishers = []
+    for i, ns in enumerate(namespaces):
+        publisher = node.create_publisher(DiagnosticStatus, f"/{ns}/true_parameters", LATCHED)
+        publisher.publish(true_parameters_status(ns, "mass_spring", 42, i, {"frequency_mismatch": 1e-4 * i}))
+        publishers.append(publisher)
+    return publishers
+
+
+def silent_pause_uq(tmp_path: Path, restart_hold: float) -> subprocess.Popen[str]:
+    return start([*UQ, "--ros-args", "-p", "instances:=2", "-p", "raw_topic:=''", "-p", "publish_period:=0.25",
+                  "-p", "stale_timeout:=0.5", "-p", "dead_timeout:=1.0", "-p", f"restart_hold:={restart_hold}",
+                  "-p", f"summary_dir:={tmp_path}"], tmp_path / "uq.log")  # fmt: skip
+
+
+def test_a_restart_whose_samples_arrive_before_its_true_parameters_starts_a_segment_with_all_of_them(
+    publisher_node: Node, tmp_path: Path
+) -> None:
+    """The race of the test above, forced: the restarted "emulator" publishes samples for 0.75 s (three process
+    periods) before its true_parameters. Without the hold (``restart_hold:=0``, the code before it) those samples
+    went to segment 0 at once, the instances were no longer silent when the announcement came, and the new run
+    was merged into the old one, its gap counted missing (the failure of the test above on a loaded machine);
+    had one instance's announcement come in time, the segment would have started without the other's first
+    samples (missing_start, unmatched)."""
+    uq = silent_pause_uq(tmp_path, restart_hold=3.0)
+    try:
+        old = announce(publisher_node, PAIR)
+        first = publish_samples(publisher_node, 1.0, PAIR)
+        for publisher in old:
+            publisher_node.destroy_publisher(publisher)
+        time.sleep(1.5)  # silent: stale (0.5 s), then dead (1 s)
+        restarted: list[Any] = []  # the new writers, kept alive to the end
+        second = publish_samples(
+            publisher_node, 2.0, PAIR, during=(0.75, lambda: restarted.extend(announce(publisher_node, PAIR)))
+        )
+        time.sleep(0.5)
+    except BaseException:
+        os.killpg(uq.pid, signal.SIGKILL)
+        raise
+    assert stop(uq) == 0
+    log = (tmp_path / "uq.log").read_text()
+    summary = summary_of(tmp_path)
+    assert [s["index"] for s in summary["segments"]] == [0, 1], (summary["segments"], log)
+    assert "true_parameters again" in summary["segment"]["reason"] and "samples received up to" in log, log
+    # Segment 1 holds every sample of the new run, none lost, and segment 0 none of them.
+    data, truth = summary["loss"]["data"], summary["loss"]["truth"]
+    assert data["received"] == data["matched"] == 2 * second and truth["received"] == second, (data, truth)
+    assert data["missing"] == data["missing_start"] == data["unmatched"] == 0 and summary["lossless"], data
+    assert summary["earlier_segments"][0]["loss"]["data"]["received"] == 2 * first
+
+
+def test_samples_that_resume_without_new_true_parameters_join_the_segment_after_the_hold_and_the_gap_is_lost(
+    publisher_node: Node, tmp_path: Path
+) -> None:
+    """The hold is bounded and loses nothing: samples that resume after a silence with no restart announced join
+    the current segment once ``restart_hold`` has passed (while the node runs, not only at its stop), every one
+    of them, and the samples not sent during the pause count as missing (real loss stays loss)."""
+    statuses = uq_statuses(publisher_node)
+    uq = silent_pause_uq(tmp_path, restart_hold=1.0)
+    try:
+        announce(publisher_node, PAIR)
+        first = publish_samples(publisher_node, 1.0, PAIR)
+        time.sleep(1.5)
+        second = publish_samples(publisher_node, 2.0, PAIR)
+        total = 2 * (first + second)
+
+        def all_in_segment_zero(s: DiagnosticStatus) -> bool:
+            v = values_of(s)
+            return v.get("segment") == "0" and int(v.get("data.matched", 0)) == total
+
+        assert spin_until(publisher_node, lambda: any(all_in_segment_zero(s) for s in statuses), 5.0), [
+            {k: v for k, v in values_of(s).items() if k.startswith(("segment", "data."))} for s in statuses[-2:]
+        ]
+    except BaseException:
+        os.killpg(uq.pid, signal.SIGKILL)
+        raise
+    assert stop(uq) == 0
+    log = (tmp_path / "uq.log").read_text()
+    assert "resumed after a silence without new true_parameters" in log, log
+    summary = summary_of(tmp_path)
+    assert [s["index"] for s in summary["segments"]] == [0]
+    data = summary["loss"]["data"]
+    assert data["received"] == data["matched"] == total and data["unmatched"] == 0, data
+    # The pause: 1.5 s of sleep and publish_samples' 0.5 s before its first sample, 2 instances at 200 Hz.
+    assert data["missing"] >= 2 * (2.0 * 200 - 1) and not summary["lossless"], data
 
 
 def test_a_uq_node_aimed_at_instances_that_do_not_exist_says_it_received_nothing(

@@ -6,11 +6,13 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from gyro_uq.demo import DemoResult, exit_code
 from gyro_uq.merge import main as merge_main
 from gyro_uq.stats.accumulator import SHARED, UqSettings
 from gyro_uq.stats.liveness import DEAD, NEVER, OK, STALE, Liveness
+from gyro_uq.stats.resume import ResumeHold
 from gyro_uq.stats.segments import SegmentedRun
 
 P = 5_000_000
@@ -86,6 +88,35 @@ def test_liveness_goes_stale_then_dead_and_counts_the_overdue_samples() -> None:
     assert dead.state == DEAD and dead.overdue_samples == 2000
     live.arrived(("data", 0), 11_100_000_000)
     assert live.report(11_200_000_000).streams[0].overdue_samples == 0
+
+
+def test_only_a_stream_heard_before_and_silent_for_stale_timeout_resumes() -> None:
+    live = Liveness(stale_timeout=2.0, dead_timeout=10.0, sample_period_ns=P)
+    live.expect([("data", 0)], 0)
+    assert not live.resumed_after_silence(("data", 0), 5_000_000_000)  # never heard: the run's start, not a resume
+    live.arrived(("data", 0), 5_000_000_000)
+    assert not live.resumed_after_silence(("data", 0), 6_999_999_999)
+    assert live.resumed_after_silence(("data", 0), 7_000_000_000)
+    live.restart(7_000_000_000)  # a new segment: expected afresh, so its samples are not held any more
+    assert not live.resumed_after_silence(("data", 0), 20_000_000_000)
+
+
+def test_the_resume_hold_keeps_every_item_in_order_and_releases_on_restart_or_after_its_bound() -> None:
+    """A hold that dropped, reordered or never released items fails here (they are counted one by one)."""
+    hold: ResumeHold[int] = ResumeHold(hold_s=2.0)
+    assert hold.admit("a", [1, 2], resumed=False, now_s=0.0) == [1, 2]  # a stream that keeps delivering
+    assert hold.admit("a", [3], resumed=True, now_s=0.0) == [] and hold.holds("a")
+    assert hold.admit("a", [4, 5], resumed=True, now_s=1.9) == [] and hold.held_count() == 3
+    assert hold.held_for(1.9) == pytest.approx(1.9)
+    assert hold.admit("a", [6], resumed=False, now_s=1.95) == [3, 4, 5, 6]  # restart seen: released whole
+    assert not hold.holds("a") and hold.expired == 0
+    assert hold.admit("b", [7], resumed=True, now_s=10.0) == []
+    assert hold.admit("b", [], resumed=True, now_s=11.9) == []
+    assert hold.admit("b", [8], resumed=True, now_s=12.0) == [7, 8] and hold.expired == 1  # bound: same run
+    assert hold.admit("c", [], resumed=True, now_s=0.0) == [] and not hold.holds("c")  # nothing to hold
+    assert ResumeHold[int](hold_s=0.0).admit("a", [1], resumed=True, now_s=0.0) == [1]
+    with pytest.raises(ValueError, match=r"hold_s=-1\.0 s must be a finite value >= 0"):
+        ResumeHold[int](hold_s=-1.0)
 
 
 def test_demo_exits_non_zero_when_nothing_was_received(tmp_path: Path) -> None:

@@ -120,6 +120,13 @@ UQ_PARAMETERS: Final[Mapping[str, UqParameter]] = {
             "stamps that jump this far (an emulator restarted under the node) start a new run segment",
             "s",
         ),
+        UqParameter(
+            "restart_hold",
+            2.0,
+            "samples of an instance that resume after stale_timeout of silence wait this long at most for its "
+            "true_parameters (a restart: they start the new segment), then join the current one; 0: no wait",
+            "s",
+        ),
         UqParameter("publish_period", 1.0, "period of the statistics topics and /diagnostics", "s"),
         UqParameter("process_period", 0.25, "period at which received samples are parsed and accumulated", "s"),
         UqParameter("summary_dir", "", "folder for uq_summary.json and uq_summary.md at shutdown; '': none"),
@@ -181,6 +188,7 @@ class UqNodeConfig:
     stale_timeout: float
     dead_timeout: float
     segment_gap: float
+    restart_hold: float
     publish_period: float
     process_period: float
     summary_dir: str
@@ -248,6 +256,7 @@ class UqNodeConfig:
             "convergence_tolerance",
             "convergence_rtol",
             "ensemble_window",
+            "restart_hold",
         ):
             value = float(merged[name])
             if not (math.isfinite(value) and value >= 0):

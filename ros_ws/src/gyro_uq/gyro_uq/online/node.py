@@ -51,7 +51,10 @@ Liveness (:mod:`gyro_uq.stats.liveness`): a stream silent for ``stale_timeout`` 
 ``use_sim_time`` the ``/clock``) makes the status WARN and its overdue samples count as ``silent`` loss;
 after ``dead_timeout`` the status is ERROR. Restarts (:mod:`gyro_uq.stats.segments`): stamps that jump by more
 than ``segment_gap`` [s], or ``true_parameters`` published again by an instance that was silent, start a
-new run segment with its own statistics; the summary lists the segments.
+new run segment with its own statistics; the summary lists the segments. The samples of a stream that
+resumes after a silence wait up to ``restart_hold`` [s] for that announcement (:mod:`gyro_uq.stats.resume`):
+a restarted emulator's first samples can arrive before its ``true_parameters``, and they are the new
+segment's, not the old one's.
 """
 
 from __future__ import annotations
@@ -98,6 +101,7 @@ from gyro_uq.online.messages import (
 from gyro_uq.stats.accumulator import CHANNELS, SHARED, UqAccumulator
 from gyro_uq.stats.axes import channel_names
 from gyro_uq.stats.liveness import DEAD, NEVER, STALE, Liveness, LivenessReport
+from gyro_uq.stats.resume import ResumeHold
 from gyro_uq.stats.segments import SegmentedRun
 from gyro_uq.stats.summary import summary_markdown
 
@@ -143,6 +147,8 @@ class UqNode(Node):
             config.settings(), config.time_origin_ns or None, config.segment_gap, on_close=self._publish_final_rows
         )
         self.liveness = Liveness(config.stale_timeout, config.dead_timeout, config.sample_period_ns)
+        # Messages of streams that resume after a silence, until it is known whether they start a new segment.
+        self._hold: ResumeHold[bytes] = ResumeHold(config.restart_hold)
         # Timers on the steady clock: with use_sim_time the liveness follows /clock (a paused simulation is
         # not a dead emulator), but processing, publication and shutdown must not stop with it.
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -312,10 +318,15 @@ class UqNode(Node):
             record = f"true_parameters/{name}"
             if record in self.accumulator.metadata and self._silent(instance):
                 # Announced again after its samples had stopped: a new emulator process (a restart). The
-                # samples still buffered are the new process's: they go to the new segment.
+                # samples still buffered, and those held since its streams resumed (they may arrive before
+                # this announcement), are the new process's: they go to the new segment.
                 self.run.new_segment(f"{name} published true_parameters again after being silent")
                 self.liveness.restart(self._now_ns())
-                self.get_logger().warning(f"run segment {self.run.index} started: {self.run.reason}")
+                held, waited = self._hold.held_count(), self._hold.held_for(time.monotonic())
+                self.get_logger().warning(
+                    f"run segment {self.run.index} started: {self.run.reason}"
+                    + (f" ({held} samples received up to {waited:.3f} s before it are its first)" if held else "")
+                )
             self.accumulator.add_metadata(record, values)
             origin = values.get("time_origin_ns")
             if origin and self.accumulator.origin_ns is None:
@@ -380,19 +391,32 @@ class UqNode(Node):
 
     # ------------------------------------------------------------------------------------------ processing
 
-    def process(self) -> None:
-        """Parse every buffered message and feed the accumulator (vectorised per stream)."""
+    def process(self, release: bool = False) -> None:
+        """Parse every buffered message and feed the accumulator (vectorised per stream).
+
+        The messages of a stream that resumes after ``stale_timeout`` of silence are held first, up to
+        ``restart_hold`` (:mod:`gyro_uq.stats.resume`): a restarted emulator's first samples may arrive
+        before its ``true_parameters``, and they belong to the new segment those start. ``release`` (at
+        shutdown) feeds everything held.
+        """
         now = self._now_ns()
+        wall = time.monotonic()
+        expired = self._hold.expired
         for stream in self._streams:
             parts: list[bytes] = []
             keys: list[int] = []
             counts: list[int] = []
             for (s, key), buffer in self._buffers.items():
-                if s != stream or not buffer:
+                if s != stream or not (buffer or self._hold.holds((s, key))):
                     continue
                 # Swap rather than copy: the callbacks keep appending to the same list object.
                 taken = buffer[:]
                 del buffer[: len(taken)]
+                # Held messages are not arrivals yet: the stream stays silent, as a restart requires.
+                resumed = not release and self.liveness.resumed_after_silence((s, key), now)
+                taken = self._hold.admit((s, key), taken, resumed, wall)
+                if not taken:
+                    continue
                 parts.extend(taken)
                 keys.append(key)
                 counts.append(len(taken))
@@ -411,6 +435,11 @@ class UqNode(Node):
                 for s, key in zip([stream] * len(keys), keys, strict=True):
                     self.liveness.arrived((s, key), now)
                 self.get_logger().warning(f"run segment {self.run.index} started: {self.run.reason}")
+        if self._hold.expired != expired:
+            self.get_logger().info(
+                f"{self._hold.expired - expired} streams resumed after a silence without new true_parameters "
+                f"within restart_hold={self.config.restart_hold:g} s: the same run goes on"
+            )
         self.accumulator.process()
 
     # ------------------------------------------------------------------------------------------ publication
@@ -490,7 +519,7 @@ class UqNode(Node):
 
     def finish(self, publish: bool = True) -> dict[str, Any]:
         """Process everything left, publish the final statistics, write the summary; return it."""
-        self.process()
+        self.process(release=True)
         self.accumulator.process(final=True)
         if publish:
             self.publish_statistics(final=True)

@@ -12,7 +12,8 @@ The online node, the bag analysis, the merge tool and the study all use these mo
 - :mod:`~gyro_uq.stats.axes` — single-axis (``z``) or triad (``xyz``) devices and their per-axis channels;
 - :mod:`~gyro_uq.stats.stores` — the accumulator's storage (truth, keyed moments, fit moments, ensemble rows);
 - :mod:`~gyro_uq.stats.accumulator` — :class:`UqAccumulator` and :class:`UqSettings`, the UQ node's engine;
-- :mod:`~gyro_uq.stats.segments`, :mod:`~gyro_uq.stats.liveness` — restarts and silent streams;
+- :mod:`~gyro_uq.stats.segments`, :mod:`~gyro_uq.stats.liveness`, :mod:`~gyro_uq.stats.resume` — restarts,
+  silent streams, and the samples of a resumed stream held until it is known which segment they start;
 - :mod:`~gyro_uq.stats.allan` — Allan deviation and noise terms;
 - :mod:`~gyro_uq.stats.summary` — the markdown text of a summary.
 
@@ -29,6 +30,7 @@ __all__ = [
     "intervals",
     "liveness",
     "moments",
+    "resume",
     "segments",
     "stores",
     "summary",

@@ -100,6 +100,12 @@ class Liveness:
         self._expected_since.clear()
         self.expect(keys, now_ns)
 
+    def resumed_after_silence(self, key: Hashable, now_ns: int) -> bool:
+        """True if ``key`` delivered before (in this run segment) and has been silent for ``stale_timeout``:
+        samples arriving now resume it, possibly from a restarted emulator (:mod:`gyro_uq.stats.resume`)."""
+        last = self._last.get(key)
+        return last is not None and int(now_ns) - last >= self._stale_ns
+
     def silent_for(self, key: Hashable, now_ns: int) -> float:
         """Seconds since ``key`` last delivered (or was expected), 0 if unknown."""
         since = self._last.get(key, self._expected_since.get(key))

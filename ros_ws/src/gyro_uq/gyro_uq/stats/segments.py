@@ -10,6 +10,8 @@ Segment 0 starts with the node. A new segment starts (for every instance the nod
 * an instance publishes ``true_parameters`` again while it has been silent for at least ``stale_timeout``
   (a new emulator process announcing itself; the node calls :meth:`SegmentedRun.new_segment`). A
   ``true_parameters`` message while samples keep flowing is a run-time parameter change, not a restart.
+  The new process's first samples may arrive before its ``true_parameters``: the node holds the samples
+  of a resumed stream for a while (:mod:`gyro_uq.stats.resume`), so that they start the new segment.
 
 When a segment ends, its remaining samples are processed (``final``), the node publishes its last
 ensemble rows, and only its summary (with its mergeable state) is kept. The node's summary is that of the
