@@ -424,7 +424,7 @@ def runs_on_its_own(s: DiagnosticStatus, segment: str) -> bool:
     elsewhere = ("data.missing", "data.silent", "data.duplicates", "data.late", "truth.missing", "truth.silent")
     return (
         s.level == DiagnosticStatus.WARN
-        and "silent" not in s.message
+        and v.get("silent_streams") == "0"  # not the message: a segment's reason may say "after being silent"
         and not any(count.get(k, 0) for k in elsewhere)
         and count.get("data.missing_start", 0) <= 2  # one per instance
         and count.get("truth.missing_start", 0) <= 1
