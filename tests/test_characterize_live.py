@@ -260,15 +260,20 @@ def test_live_datasheet_agrees_with_the_offline_one(live_node: None, device_file
 def test_live_with_a_namespace_nobody_publishes_exits_2_naming_it_and_those_that_do(
     live_node: None, device_file: Path, capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
-    """--namespace without an imu/data publisher: exit 2 within the timeout, naming it and the namespaces found."""
+    """--namespace without an imu/data publisher: exit 2 within the timeout, naming it and the namespaces found.
+
+    The bench's own participant is new, so the namespaces it can name are those discovered within the
+    timeout: 7 s spans two of Fast DDS's 3 s participant announcements, so a node whose first replies were
+    missed (a 2 s timeout missed it once, in a cold CI run under load) is still found.
+    """
     started = time.monotonic()
-    probe = ["--live", "--device", str(device_file), "--namespace", "gyro_404", "--timeout", "2"]
+    probe = ["--live", "--device", str(device_file), "--namespace", "gyro_404", "--timeout", "7"]
     code = main([*probe, "--out", str(tmp_path / "x"), "--no-progress"])
     elapsed = time.monotonic() - started
     err = capsys.readouterr().err
     assert code == 2, err
     assert "/gyro_404/imu/data" in err and "namespaces that publish imu/data: ['/']" in err, err
-    assert elapsed < 10.0
+    assert elapsed < 15.0
 
 
 THERMAL_DEVICE = """device: {name: thesis-200Hz-thermal, model: mass_spring, source: "thesis device at 200 Hz"}
