@@ -120,7 +120,7 @@ def test_the_kernel_draws_what_the_error_model_draws(axes: str, band_high: float
 
     changed = np.where(np.arange(count) % 2 == 0, 2.0 * white, white)
     part.simulator.update_drift_noise({"rate_noise_density": changed})
-    model._filter.set_white_noise(changed)
+    model.noise_filter.set_white_noise(changed)
     rate = np.zeros((3, 400)) if axes == "xyz" else np.zeros(400)
     felt = part.advance(400, rate, outputs=("felt_rate",)).felt_rate
     assert felt is not None

@@ -278,9 +278,13 @@ class InnovationsFilter:
         normals = standard_normals(self.keys, first_sample, samples)
         _generate(normals, self.state, decay, gain, sd, self._group, out)
 
+    def _instance_major(self) -> NDArray[np.float64]:
+        """The states (B, n, 8) as (N, n)."""
+        return np.moveaxis(self.state, 1, 2).reshape(-1, self.states)[: self.count]
+
     def estimates(self) -> NDArray[np.float64]:
         """The conditional means x̂ of the states given the samples so far, shape (N, n) [rad/s]."""
-        u = np.moveaxis(self.state, 1, 2).reshape(-1, self.states)[: self.count]
+        u = self._instance_major()
         if self._basis is None:
             return u.copy()
         return u / self._basis[self._group]
@@ -301,8 +305,7 @@ class InnovationsFilter:
             drawn[members] += normals[members] @ root.T
         self.covariance[:] = 0.0
         basis = np.ones((self.count, self.states)) if self._basis is None else self._basis[self._group]
-        blocks = self.state.shape[0] * FILTER_LANES
-        padded = np.zeros((blocks, self.states))
+        padded = np.zeros((self.state.shape[0] * FILTER_LANES, self.states))  # padding lanes stay 0
         padded[: self.count] = drawn * basis
         self.state[:] = np.moveaxis(padded.reshape(-1, FILTER_LANES, self.states), 2, 1)
         return drawn

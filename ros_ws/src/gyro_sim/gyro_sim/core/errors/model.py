@@ -196,14 +196,13 @@ class ErrorModel:
                 if unit > 0.0:
                     sigmas.append(p["bias_instability"] * np.sqrt(unit))
                     taus.append(np.full(n, tau_j))
-        self.flicker_poles = len(sigmas)  # processes 0 … F − 1; the correlated bias, if on, comes last
         self._correlated = bool(np.any(p["bias_stddev"] > 0.0))
         if self._correlated:
             sigmas.append(p["bias_stddev"])
             taus.append(p["bias_correlation_time"])
         self._gm_sigma = np.stack(sigmas, axis=1) if sigmas else np.zeros((n, 0))
         self._gm_tau = np.stack(taus, axis=1) if taus else np.ones((n, 0))
-        self._filter = self.stochastic_filter(p["rate_noise_density"])
+        self._filter: InnovationsFilter | None = None  # made at the first use (a part draws in its kernel)
         self._state_draws = 0
         turn_on_normal = standard_normals(start_keys(self.noise_keys, "turn_on", self.turn_on_seed), 0, 1)[:, 0]
         self.turn_on_bias = p["turn_on_bias_stddev"] * turn_on_normal
@@ -223,6 +222,13 @@ class ErrorModel:
             np.any(p[name] != 0.0)
             for name in ("turn_on_bias_stddev", "bias_temperature_coefficient", *(f"g_sensitivity_{a}" for a in "xyz"))
         )
+
+    @property
+    def noise_filter(self) -> InnovationsFilter:
+        """The filter :meth:`advance` draws the random processes with (the model's own N), made at first use."""
+        if self._filter is None:
+            self._filter = self.stochastic_filter(self.parameters["rate_noise_density"])
+        return self._filter
 
     def stochastic_filter(self, white_noise_density: ArrayLike) -> InnovationsFilter:
         """A new innovations filter of this power-on's random processes with white noise N [rad/s/√Hz].
@@ -254,7 +260,7 @@ class ErrorModel:
     def _draw_states(self) -> NDArray[np.float64]:
         keys = start_keys(self.noise_keys, "conditional_state", self.turn_on_seed, self._state_draws)
         self._state_draws += 1
-        return self._filter.draw_states(standard_normals(keys, 0, self._filter.states))
+        return self.noise_filter.draw_states(standard_normals(keys, 0, self.noise_filter.states))
 
     def draw_gauss_markov_state(self) -> NDArray[np.float64]:
         """Draw the Gauss–Markov bias b_GM at the end of the last sample [rad/s], shape (N,).
@@ -271,7 +277,7 @@ class ErrorModel:
     def draw_rate_random_walk_state(self) -> NDArray[np.float64]:
         """Draw the rate random walk r at the end of the last sample [rad/s], shape (N,) (as
         :meth:`draw_gauss_markov_state`)."""
-        if not self._filter.walking:
+        if not self.noise_filter.walking:
             return np.zeros(self.count)
         return self._draw_states()[:, -1]
 
@@ -312,7 +318,7 @@ class ErrorModel:
         accel = self._per_sample("acceleration", acceleration, samples, (3,))
         temp = self._per_sample("temperature", temperature, samples)
         out = np.zeros((self.count, samples))
-        self._filter.advance(self.sample_index, samples, h, out)
+        self.noise_filter.advance(self.sample_index, samples, h, out)
         self.sample_index += samples
         out += self.deterministic_error(samples, acceleration=accel, temperature=temp)
         return out
