@@ -14,6 +14,7 @@ import pytest
 import rclpy
 import yaml
 from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from rclpy.signals import SignalHandlerOptions
@@ -21,7 +22,8 @@ from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import Imu
 from std_msgs.msg import String
 
-from gyro_uq.bag import BagReader, type_hash
+from gyro_uq.bag import BagReader, BagWriter, type_hash
+from gyro_uq.bag.recorder import BagRecorder, RecordOptions
 
 pytestmark = pytest.mark.dds
 
@@ -184,3 +186,27 @@ def test_gyro_record_reports_bad_arguments(tmp_path: Path) -> None:
         assert "Traceback" not in result.stderr
     assert sorted(p.name for p in occupied.iterdir()) == ["old_0.mcap"]
     assert not (tmp_path / "a").exists()
+
+
+def test_a_recorder_leaves_alone_a_topic_that_another_writer_of_the_bag_claimed(node: Node, tmp_path: Path) -> None:
+    """Two subscribers writing one bag (the UQ node and its record_all recorder) record a topic once."""
+    claimed, free = f"{PREFIX}/claimed", f"{PREFIX}/free"
+    publishers = {topic: node.create_publisher(Imu, topic, 10) for topic in (claimed, free)}
+    writer = BagWriter(tmp_path / "bag")
+    assert writer.claim(claimed) and not writer.claim(claimed.lstrip("/"))  # the same topic, first caller only
+    recorder = BagRecorder(
+        writer, RecordOptions(patterns=(f"{PREFIX}/.*",), discovery_period_s=0.05), context=node.context
+    )
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(recorder)
+    try:
+        deadline = time.monotonic() + DISCOVERY_TIMEOUT_S
+        while publishers[free].get_subscription_count() == 0 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        assert recorder.recorded_topics == [free]
+        assert publishers[claimed].get_subscription_count() == 0
+        assert not writer.claim(free)  # the recorder claimed what it records
+    finally:
+        executor.shutdown()
+        recorder.destroy_node()
+        writer.close()

@@ -34,6 +34,7 @@ from std_msgs.msg import Float64MultiArray
 
 from gyro_uq.analysis.analyze import compare_summaries
 from gyro_uq.analysis.bag_data import load_gyro_bag, offline_accumulator
+from gyro_uq.bag.reader import BagReader
 from gyro_uq.online.messages import INSTANCE_FIELDS, STATUS_NAME, multiarray_to_table
 
 pytestmark = pytest.mark.dds
@@ -121,8 +122,13 @@ def test_uq_node_with_axes_xyz_publishes_and_summarises_per_axis_statistics(sour
     executor = SingleThreadedExecutor(context=source.context)
     executor.add_node(source)
     bag = tmp_path / "bag"
+    # discovery_period 60 s: the same-process recorder (record_all) polls the graph once, at start, before
+    # this test's publishers are visible, so it can select the shared truth topic only after the run. The
+    # node subscribes to its fixed namespaces at start and must record that truth itself from the first
+    # message. A bag whose truth waits for the recorder's discovery (as before: a CI run lost its first
+    # 12 truth samples that way) holds no truth here and the offline comparison below has 0 rows.
     with running(UQ, "-p", "axes:=xyz", "-p", "instances:=2", "-p", f"time_origin_ns:={t0}", "-p", "steady_end:=1.0",
-                 "-p", "publish_period:=0.25", "-p", f"summary_dir:={tmp_path}",
+                 "-p", "publish_period:=0.25", "-p", f"summary_dir:={tmp_path}", "-p", "discovery_period:=60.0",
                  "-p", f"record_path:={bag}") as uq:  # fmt: skip
         everything = [*imu.values(), truth_publisher, *announcements]
         assert spin_until(executor, lambda: all(p.get_subscription_count() > 0 for p in everything), 30.0), (
@@ -191,6 +197,9 @@ def test_uq_node_with_axes_xyz_publishes_and_summarises_per_axis_statistics(sour
     assert "gyro_001 (z)" in statuses[-1].message
 
     # The recorded bag recomputed offline: per-axis statistics equal the node's.
+    with BagReader(bag) as reader:
+        counts = {name: t.message_count for name, t in reader.topics.items()}
+    assert counts[f"/{NAMESPACES[0]}/truth/angular_velocity"] == K, counts  # every truth sample, once
     recorded = load_gyro_bag(bag)
     assert recorded.axes() == "xyz"  # from the node's settings record
     offline = offline_accumulator(recorded).summary(include_state=False)

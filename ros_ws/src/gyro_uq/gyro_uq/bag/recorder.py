@@ -194,6 +194,9 @@ class BagRecorder(Node):
             if not publishers:
                 # Only subscribers so far: wait for a publisher, whose QoS decides the request.
                 continue
+            if not self._writer.claim(topic):
+                self._skipped.add(topic)  # another subscriber in this process records it into the same bag
+                continue
             if self._subscribe(topic, types[0], publishers):
                 added.append(topic)
         return added

@@ -150,6 +150,7 @@ class BagWriter:
         self._fsync = fsync
         self._lock = threading.RLock()
         self._topics: dict[str, TopicInfo] = {}
+        self._claims: set[str] = set()
         self._user_metadata: dict[str, dict[str, str]] = {}
         self._closed_files: list[FileInfo] = []
         self._closed_counts: dict[str, int] = {}
@@ -220,6 +221,21 @@ class BagWriter:
         return self._closed
 
     # -- writing ------------------------------------------------------------------------------------
+
+    def claim(self, name: str) -> bool:
+        """Reserve a topic for one of several subscribers that write this bag (True for the first caller).
+
+        Two recorders in one process that may both select a topic (the UQ node and its ``record_all``
+        recorder) call this before subscribing: the first records the topic from its own subscription's
+        first message, the other leaves it alone, so nothing is written twice and nothing waits for the
+        later one's graph discovery.
+        """
+        topic_name = name if name.startswith("/") else f"/{name}"
+        with self._lock:
+            if topic_name in self._claims:
+                return False
+            self._claims.add(topic_name)
+            return True
 
     def add_topic(
         self,

@@ -229,8 +229,10 @@ class UqNode(Node):
 
         Its statistics topics, and every instance topic it may subscribe to: the rate channels and the
         true parameters, and the truth topics with ``truth_mode`` per_instance. With shared truth the
-        recorder records every truth topic itself (the node writes none), so none is recorded twice
-        whichever of the two discovers a topic first. ``record_exclude`` is added.
+        recorder may select every truth topic, the one the node subscribes to included: the bag's topic
+        claim (:meth:`~gyro_uq.bag.writer.BagWriter.claim`) gives that one to whichever subscribes first,
+        so it is recorded once and from the first message either receives (not only after the
+        recorder's graph discovery found it). ``record_exclude`` is added.
         """
         config = self.config
         fixed = config.fixed_namespaces()
@@ -288,8 +290,9 @@ class UqNode(Node):
     def _subscribe_samples(self, topic: str, cls: type, stream: str, key: int) -> None:
         buffer: list[bytes] = []
         self._buffers[(stream, key)] = buffer
-        # Shared truth is recorded by the same-process recorder (see recorder_exclude_patterns).
-        record = not (stream == "truth" and self.config.truth_mode == "shared")
+        # A shared truth topic may also be selected by the same-process recorder: the first to claim it
+        # records it (see recorder_exclude_patterns).
+        record = self.writer is not None and self.writer.claim(topic)
         self._instance_subscriptions[topic] = self.create_subscription(
             cls, topic, self._sample_callback(topic, cls, buffer, record), self._stream_qos, raw=True
         )
