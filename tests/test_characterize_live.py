@@ -31,7 +31,7 @@ from gyro_sim.core.rate_profiles import SinusoidalRate
 from gyro_sim.messages import imu_message
 from gyro_sim.rate_input import TimestampedRateBuffer
 from gyro_sim.realtime import SampleClock
-from gyro_uq.bag.cdr import extract_imu_rate_valid
+from gyro_uq.bag.cdr import extract_imu_rates
 from gyro_uq.characterize.cli import main
 from gyro_uq.characterize.device_under_test import DeviceUnderTest, load_bench_device
 from gyro_uq.characterize.live import LiveDeviceUnderTest
@@ -144,7 +144,7 @@ def test_describe_stamps_joins_runs() -> None:
 
 
 def test_imu_rate_validity_from_cdr_bytes_matches_the_message() -> None:
-    """extract_imu_rate_valid reads angular_velocity_covariance[0] ≠ −1 from rclpy's own serialization."""
+    """extract_imu_rates reads angular_velocity_covariance[0] ≠ −1 from rclpy's own serialization."""
     messages, expected = [], []
     for frame, invalid in (("imu_link", False), ("x", True), ("a_longer_frame_id", False), ("", True)):
         msg = imu_message(10**9 + len(frame), frame, 0.25, 1e-6, 100.0)
@@ -152,7 +152,7 @@ def test_imu_rate_validity_from_cdr_bytes_matches_the_message() -> None:
             msg.angular_velocity_covariance[0] = -1.0
         messages.append(serialize_message(msg))
         expected.append(not invalid)
-    np.testing.assert_array_equal(extract_imu_rate_valid(messages), expected)
+    np.testing.assert_array_equal(extract_imu_rates(messages)[2], expected)
 
 
 def test_procedures_and_offline_command_import_no_ros() -> None:

@@ -682,3 +682,51 @@ def test_sustained_loss_keeps_coverage_bounded_and_every_count_exact() -> None:
     assert again.counters[("data", 0)].as_dict() == counters.as_dict()
     acc.add("data", 0, np.array([T0 + 3 * P]), np.array([1.0]))  # index 3: long sealed, never received
     assert counters.expired == 1 and counters.duplicates == 0 and counters.distinct == int(sent.sum())
+
+
+def test_invalid_samples_are_counted_and_enter_no_statistic_and_the_count_survives_a_merge() -> None:
+    """Samples marked "no estimate" (REP-145) or non-finite arrive (they are not missing) but are not used.
+
+    Instance 0 has 40 marked samples carrying 1e3 rad/s and 3 NaN samples; the statistics must equal numpy's
+    over the other samples. Power: the marked values, if used, would move instance 0's error mean by
+    40·1e3/1600 = 25 rad/s against a tolerance of 1e-12. The count survives to_dict/from_dict and a merge.
+    """
+    run = make_run()
+    marked = np.zeros((N, T), bool)
+    marked[0, 300:340] = True
+    nan_rows = np.array([500, 501, 1200])
+    published = np.where(marked, 1e3, run["rate"])
+    published[0, nan_rows] = np.nan
+    unused = marked.copy()
+    unused[0, nan_rows] = True
+
+    def part(instances: range) -> UqAccumulator:
+        acc = UqAccumulator(SETTINGS, origin_ns=T0)
+        acc.add("truth", SHARED, run["stamps"], run["truth"])
+        for i in instances:
+            acc.add("data", i, run["stamps"], published[i], ~marked[i])
+        acc.process(final=True)
+        return acc
+
+    acc = part(range(N))
+    table = acc.instance_table()
+    assert table["invalid"].tolist() == unused.sum(axis=1).tolist() and table["received"].tolist() == [T] * N
+    assert table["missing"].tolist() == [0] * N and acc.lossless()  # invalid is not lost
+    assert acc.loss_totals()["data"]["invalid"] == 43
+    error = np.where(unused, np.nan, run["rate"]) - run["truth"]
+    window, fit_mask = steady_reference(run)
+    np.testing.assert_allclose(table["error_mean"], np.nanmean(error[:, window], axis=1), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(table["error_std"], np.nanstd(error[:, window], axis=1, ddof=1), rtol=1e-11)
+    used = fit_mask & ~unused[0]
+    slope, intercept = np.polyfit(run["truth"][used], run["rate"][0, used], 1)
+    assert table["scale_factor"][0] == pytest.approx(slope, rel=1e-10)
+    assert table["bias"][0] == pytest.approx(intercept, rel=1e-8, abs=1e-13)
+    ensemble = acc.ensemble_table()
+    assert ensemble["count"].tolist() == (N - unused.sum(axis=0)).tolist()
+    np.testing.assert_allclose(ensemble["error_mean"], np.nanmean(error, axis=0), rtol=0, atol=1e-12)
+
+    merged = UqAccumulator.from_dict(json.loads(json.dumps(part(range(0, 5)).to_dict())))
+    merged.merge(part(range(5, N)))
+    assert merged.instance_table()["invalid"].tolist() == table["invalid"].tolist()
+    with pytest.raises(ValueError, match="valid has 2 entries for 3 samples"):
+        acc.add("data", 0, run["stamps"][:3], run["rate"][0, :3], [True, False])

@@ -44,6 +44,7 @@ P = 5_000_000  # ns, 200 Hz
 K = 360  # samples per instance (1.8 s)
 STEP = 200  # sample at which the truth vector steps; the steady window is [0.1 s, STEP·P)
 NAMESPACES = ("gyro_000", "gyro_001")
+INVALID = range(50, 60)  # samples of gyro_001's imu/data marked "no estimate" (REP-145), carrying 0.0
 NOISE = {"data": np.array([1e-3, 2e-3, 4e-3]), "raw": np.array([3e-3, 1.5e-3, 0.5e-3])}  # rad/s, x, y, z
 BIAS = {"data": np.array([0.02, -0.04, 0.01]), "raw": np.array([-0.1, 0.05, 0.2])}  # rad/s
 
@@ -58,7 +59,9 @@ def synthetic_run(seed: int = 9) -> dict[str, Any]:
         scale = 1.0 + rng.normal(0.0, 0.02, (len(NAMESPACES), 3))
         noise = rng.normal(0.0, NOISE[channel], (len(NAMESPACES), K, 3))
         rates[channel] = bias[:, None] + scale[:, None] * truth[None] + noise  # (N, K, 3)
-    return {"k": k, "truth": truth, "rates": rates}
+    invalid = {channel: np.zeros((len(NAMESPACES), K), bool) for channel in rates}
+    invalid["data"][1, list(INVALID)] = True
+    return {"k": k, "truth": truth, "rates": rates, "invalid": invalid}
 
 
 @pytest.fixture
@@ -80,12 +83,15 @@ def spin_until(executor: SingleThreadedExecutor, condition: Any, timeout_s: floa
     return bool(condition())
 
 
-def imu_message(stamp_ns: int, vector: np.ndarray, variance: np.ndarray) -> bytes:
+def imu_message(stamp_ns: int, vector: np.ndarray, variance: np.ndarray, valid: bool = True) -> bytes:
     msg = Imu()
     msg.header.frame_id = "imu_link"
     msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
     msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = (float(v) for v in vector)
     msg.angular_velocity_covariance = [float(variance[i // 3]) if i % 4 == 0 else 0.0 for i in range(9)]
+    if not valid:  # as the emulator publishes a settling instance: a placeholder rate, no estimate
+        msg.angular_velocity.x = msg.angular_velocity.y = msg.angular_velocity.z = 0.0
+        msg.angular_velocity_covariance[0] = -1.0
     msg.orientation_covariance[0] = msg.linear_acceleration_covariance[0] = -1.0
     return serialize_message(msg)
 
@@ -143,7 +149,8 @@ def test_uq_node_with_axes_xyz_publishes_and_summarises_per_axis_statistics(sour
             truth.vector.x, truth.vector.y, truth.vector.z = (float(v) for v in run["truth"][n])
             truth_publisher.publish(serialize_message(truth))
             for (channel, i), publisher in imu.items():
-                publisher.publish(imu_message(stamp, run["rates"][channel][i, n], NOISE[channel] ** 2))
+                valid = not run["invalid"][channel][i, n]
+                publisher.publish(imu_message(stamp, run["rates"][channel][i, n], NOISE[channel] ** 2, valid))
             executor.spin_once(timeout_sec=max(0.0, start + (n + 1) * 0.005 - time.monotonic()))
 
         def all_received() -> bool:
@@ -160,25 +167,33 @@ def test_uq_node_with_axes_xyz_publishes_and_summarises_per_axis_statistics(sour
     summary = json.loads((tmp_path / "uq_summary.json").read_text())
     assert summary["settings"]["axes"] == "xyz" and summary["lossless"], summary["loss"]
     assert sorted(summary["channels"]) == [f"{c}/{a}" for c in ("data", "raw") for a in "xyz"]
-    assert summary["loss"]["data"]["received"] == summary["loss"]["data"]["matched"] == 2 * K  # per message
+    # Invalid samples arrived (not lost) and are not used: the references below leave them out. Were the
+    # 0.0 placeholders used, gyro_001's data error_mean would move by about 10/180 of its true rate
+    # (~0.03 to 0.1 rad/s), 10^10 times the tolerance.
+    loss = summary["loss"]["data"]
+    assert loss["received"] == 2 * K and loss["invalid"] == len(INVALID) and loss["matched"] == 2 * K - len(INVALID)
+    assert summary["loss"]["raw"]["invalid"] == 0
     k, truth = run["k"], run["truth"]
     window, fit = (k >= 20) & (k < STEP), k >= 20
     for channel in ("data", "raw"):
         for a, axis in enumerate("xyz"):
-            rate = run["rates"][channel][:, :, a]
+            rate = np.where(run["invalid"][channel], np.nan, run["rates"][channel][:, :, a])
             error = rate - truth[None, :, a]
             table = summary["channels"][f"{channel}/{axis}"]["instances"]
-            np.testing.assert_allclose(table["error_mean"], error[:, window].mean(axis=1), rtol=0, atol=1e-12)
-            np.testing.assert_allclose(table["error_std"], error[:, window].std(axis=1, ddof=1), rtol=1e-9)
-            design = np.column_stack((np.ones(int(fit.sum())), truth[fit, a]))
-            coefficients, *_ = np.linalg.lstsq(design, rate[:, fit].T, rcond=None)
-            np.testing.assert_allclose(table["bias"], coefficients[0], rtol=0, atol=1e-10)
-            np.testing.assert_allclose(table["scale_factor"], coefficients[1], rtol=1e-9)
+            assert table["invalid"] == run["invalid"][channel].sum(axis=1).tolist()
+            np.testing.assert_allclose(table["error_mean"], np.nanmean(error[:, window], axis=1), rtol=0, atol=1e-12)
+            np.testing.assert_allclose(table["error_std"], np.nanstd(error[:, window], axis=1, ddof=1), rtol=1e-9)
+            for i in range(len(NAMESPACES)):
+                used = fit & ~run["invalid"][channel][i]
+                design = np.column_stack((np.ones(int(used.sum())), truth[used, a]))
+                coefficients, *_ = np.linalg.lstsq(design, rate[i, used], rcond=None)
+                assert table["bias"][i] == pytest.approx(coefficients[0], rel=0, abs=1e-10)
+                assert table["scale_factor"][i] == pytest.approx(coefficients[1], rel=1e-9)
             # The noise put in on this channel and axis (180 samples: within 25 %).
             np.testing.assert_allclose(table["error_std"], NOISE[channel][a], rtol=0.25)
             ensemble = summary["channels"][f"{channel}/{axis}"]["ensemble"]
             assert ensemble["time"][0] == pytest.approx(0.005) and len(ensemble["time"]) == K
-            np.testing.assert_allclose(ensemble["error_mean"], error.mean(axis=0), rtol=0, atol=1e-12)
+            np.testing.assert_allclose(ensemble["error_mean"], np.nanmean(error, axis=0), rtol=0, atol=1e-12)
 
     # The per-axis topics carry the same tables (the last message is the final statistics).
     for topic, channel, a in (("/gyro_uq/data/y/instances", "data", 1), ("/gyro_uq/raw/z/instances", "raw", 2)):
@@ -195,6 +210,7 @@ def test_uq_node_with_axes_xyz_publishes_and_summarises_per_axis_statistics(sour
     )
     assert statuses[-1].level == DiagnosticStatus.WARN and "axes mismatch" in statuses[-1].message
     assert "gyro_001 (z)" in statuses[-1].message
+    assert f"data: {len(INVALID)} invalid" in statuses[-1].message and final["data.invalid"] == str(len(INVALID))
 
     # The recorded bag recomputed offline: per-axis statistics equal the node's.
     with BagReader(bag) as reader:
@@ -203,6 +219,7 @@ def test_uq_node_with_axes_xyz_publishes_and_summarises_per_axis_statistics(sour
     recorded = load_gyro_bag(bag)
     assert recorded.axes() == "xyz"  # from the node's settings record
     offline = offline_accumulator(recorded).summary(include_state=False)
+    assert offline["loss"]["data"]["invalid"] == len(INVALID)  # the bag keeps the marks
     comparison = compare_summaries(summary, offline)
     assert sorted(comparison) == sorted(summary["channels"])
     for channel, entry in comparison.items():

@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gyro_sim.naming import IMU_DATA, IMU_DATA_RAW, TRUTH_RATE, instance_index
-from gyro_uq.bag.cdr import AXES, extract_stamped_vector
+from gyro_uq.bag.cdr import AXES, extract_imu_rates, extract_stamped_vector
 from gyro_uq.bag.reader import BagReader
 from gyro_uq.stats.accumulator import SHARED, UqAccumulator, UqSettings
 from gyro_uq.stats.axes import check_axes
@@ -52,18 +52,25 @@ class Series:
         Receive time recorded in the bag [ns].
     vectors : ndarray of float64, shape (M, 3), or None
         The whole vector (x, y, z) [rad/s] (a triad's rates; for a single-axis gyro x and y are 0).
+    valid : ndarray of bool, shape (M,), or None
+        False for an Imu sample marked "no estimate" (REP-145, the emulator's settling instances); None:
+        all valid (truth).
     """
 
     stamps_ns: NDArray[np.int64]
     values: NDArray[np.float64]
     log_time_ns: NDArray[np.int64]
     vectors: NDArray[np.float64] | None = None
+    valid: NDArray[np.bool_] | None = None
 
     def sorted(self) -> Series:
-        """By stamp, duplicates removed."""
-        stamps, first = np.unique(self.stamps_ns, return_index=True)
-        vectors = None if self.vectors is None else self.vectors[first]
-        return Series(stamps, self.values[first], self.log_time_ns[first], vectors)
+        """The valid samples by stamp, duplicates removed (what an analysis of the signal uses)."""
+        usable = np.ones(self.stamps_ns.size, bool) if self.valid is None else self.valid
+        rows = np.flatnonzero(usable)
+        stamps, first = np.unique(self.stamps_ns[rows], return_index=True)
+        keep = rows[first]
+        vectors = None if self.vectors is None else self.vectors[keep]
+        return Series(stamps, self.values[keep], self.log_time_ns[keep], vectors)
 
     def component(self, axis: str) -> NDArray[np.float64]:
         """One component [rad/s]: ``"z"`` is :attr:`values`, ``"x"``/``"y"`` a column of :attr:`vectors`.
@@ -213,9 +220,13 @@ def load_gyro_bag(path: str | os.PathLike[str]) -> GyroBag:
         namespace, stream = streams[topic]
         if stream == "truth" and namespace not in namespaces:
             continue
-        stamps, vectors = extract_stamped_vector(messages, "vector3_stamped" if stream == "truth" else "imu")
+        valid = None
+        if stream == "truth":
+            stamps, vectors = extract_stamped_vector(messages, "vector3_stamped")
+        else:
+            stamps, vectors, valid = extract_imu_rates(messages)
         log_times = np.asarray(log[topic], np.int64)
-        series[(stream, namespaces[namespace])] = Series(stamps, vectors[:, 2].copy(), log_times, vectors)
+        series[(stream, namespaces[namespace])] = Series(stamps, vectors[:, 2].copy(), log_times, vectors, valid)
     return GyroBag(str(path), namespaces, series, records, topics, truncated, dict(stats))
 
 
@@ -273,7 +284,7 @@ def offline_accumulator(
     for stream in ("data", "raw"):
         for (name, instance), s in sorted(bag.series.items()):
             if name == stream:
-                acc.add(stream, instance, s.stamps_ns, s.rows(settings.axes))
+                acc.add(stream, instance, s.stamps_ns, s.rows(settings.axes), s.valid)
     acc.process(final=True)
     for name, values in bag.records.items():
         if name.startswith("gyro_sim/true_parameters/"):

@@ -18,7 +18,9 @@ the end of the message whatever the frame id (x, y, z are consecutive doubles):
 * ``geometry_msgs/msg/Vector3Stamped``: 24 bytes follow; vector.x, .y, .z are the last 24, 16 and 8.
 
 A single-axis gyro (the emulator's ``axes:=z``) needs only z (:func:`extract_stamped_z`); a triad
-(``axes:=xyz``) all three (:func:`extract_stamped_vector`), read in the same vectorised pass.
+(``axes:=xyz``) all three (:func:`extract_stamped_vector`), read in the same vectorised pass;
+:func:`extract_imu_rates` also reads ``angular_velocity_covariance[0]``, REP-145's mark of a sample without
+an estimate.
 
 Each message's length is checked against the header's L; a message that does not fit the layout (big
 endian, or a different type) is decoded with ``rclpy.serialization`` instead, so the fast path is never
@@ -38,15 +40,15 @@ from gyro_sim.naming import NANOSECONDS, ns_from_stamp
 __all__ = [
     "AXES",
     "LAYOUTS",
+    "NO_ESTIMATE",
     "Kind",
     "StampedLayout",
-    "extract_imu_rate_valid",
+    "extract_imu_rates",
     "extract_stamped_vector",
     "extract_stamped_z",
     "stamp_ns_of",
 ]
 
-_LITTLE_ENDIAN_CDR: Final = b"\x00\x01"
 AXES: Final = "xyz"
 """The vector components, in message order (REP-103 sensor frame)."""
 
@@ -108,9 +110,14 @@ def _check_components(components: str) -> str:
     return components
 
 
+_IMU_RATE_COVARIANCE_FROM_END: Final = 168  # angular_velocity_covariance[0]: 24 bytes before angular_velocity.x
+NO_ESTIMATE: Final = -1.0
+"""REP-145: element 0 of a covariance set to this means the message carries no estimate of that quantity."""
+
+
 def _decode_slow(
     messages: Sequence[bytes], kind: Kind, components: str
-) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
     # Only for messages outside the fast layout; imported lazily so that the module needs no ROS otherwise.
     from rclpy.serialization import deserialize_message
 
@@ -120,12 +127,57 @@ def _decode_slow(
         from geometry_msgs.msg import Vector3Stamped as cls
     stamps = np.empty(len(messages), np.int64)
     values = np.empty((len(messages), len(components)), np.float64)
+    covariance = np.zeros(len(messages), np.float64)
     for i, data in enumerate(messages):
         msg = deserialize_message(bytes(data), cls)
         stamps[i] = ns_from_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec)
         vector = msg.angular_velocity if kind == "imu" else msg.vector
         values[i] = [getattr(vector, c) for c in components]
-    return stamps, values
+        if kind == "imu":
+            covariance[i] = msg.angular_velocity_covariance[0]
+    return stamps, values, covariance
+
+
+def _extract(
+    messages: Sequence[bytes], kind: Kind, components: str, rate_covariance: bool
+) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+    """Stamps, the components, and (Imu, if asked) ``angular_velocity_covariance[0]`` of each message."""
+    columns = _check_components(components)
+    layout = LAYOUTS[kind]
+    count = len(messages)
+    stamps = np.empty(count, np.int64)
+    values = np.empty((count, len(columns)), np.float64)
+    covariance = np.zeros(count, np.float64)
+    if count == 0:
+        return stamps, values, covariance
+    offsets = [layout.component_from_end(c) for c in columns]
+    lengths = np.fromiter((len(m) for m in messages), np.int64, count)
+    slow: list[int] = []
+    # Messages of one length share one layout (only the frame id varies, and the length fixes its padded
+    # size), so each length is one vectorised read. A stream has one frame id: usually one group.
+    for length in np.unique(lengths).tolist():
+        rows = np.flatnonzero(lengths == length)
+        if length < 4 + 16 + layout.tail_size:
+            slow.extend(rows.tolist())
+            continue
+        block = np.frombuffer(b"".join(messages[i] for i in rows.tolist()), np.uint8).reshape(rows.size, length)
+        frame_len = block[:, 12:16].view("<u4")[:, 0].astype(np.int64)
+        fits = (block[:, 0] == 0) & (block[:, 1] == 1) & (layout.expected_length(frame_len) == length)
+        good = rows[fits]
+        stamps[good] = stamp_ns_of(block[fits, 4:8].view("<i4")[:, 0], block[fits, 8:12].view("<u4")[:, 0])
+        for column, from_end in enumerate(offsets):
+            start = length - from_end
+            values[good, column] = block[fits, start : start + 8].view("<f8")[:, 0]
+        if rate_covariance:
+            start = length - _IMU_RATE_COVARIANCE_FROM_END
+            covariance[good] = block[fits, start : start + 8].view("<f8")[:, 0]
+        slow.extend(rows[~fits].tolist())
+    if slow:
+        slow_stamps, slow_values, slow_covariance = _decode_slow([messages[i] for i in slow], kind, columns)
+        stamps[slow] = slow_stamps
+        values[slow] = slow_values
+        covariance[slow] = slow_covariance
+    return stamps, values, covariance
 
 
 def extract_stamped_vector(
@@ -154,36 +206,7 @@ def extract_stamped_vector(
     ValueError
         If ``components`` names anything but distinct x, y, z.
     """
-    columns = _check_components(components)
-    layout = LAYOUTS[kind]
-    count = len(messages)
-    stamps = np.empty(count, np.int64)
-    values = np.empty((count, len(columns)), np.float64)
-    if count == 0:
-        return stamps, values
-    offsets = [layout.component_from_end(c) for c in columns]
-    lengths = np.fromiter((len(m) for m in messages), np.int64, count)
-    slow: list[int] = []
-    # Messages of one length share one layout (only the frame id varies, and the length fixes its padded
-    # size), so each length is one vectorised read. A stream has one frame id: usually one group.
-    for length in np.unique(lengths).tolist():
-        rows = np.flatnonzero(lengths == length)
-        if length < 4 + 16 + layout.tail_size:
-            slow.extend(rows.tolist())
-            continue
-        block = np.frombuffer(b"".join(messages[i] for i in rows.tolist()), np.uint8).reshape(rows.size, length)
-        frame_len = block[:, 12:16].view("<u4")[:, 0].astype(np.int64)
-        fits = (block[:, 0] == 0) & (block[:, 1] == 1) & (layout.expected_length(frame_len) == length)
-        good = rows[fits]
-        stamps[good] = stamp_ns_of(block[fits, 4:8].view("<i4")[:, 0], block[fits, 8:12].view("<u4")[:, 0])
-        for column, from_end in enumerate(offsets):
-            start = length - from_end
-            values[good, column] = block[fits, start : start + 8].view("<f8")[:, 0]
-        slow.extend(rows[~fits].tolist())
-    if slow:
-        slow_stamps, slow_values = _decode_slow([messages[i] for i in slow], kind, columns)
-        stamps[slow] = slow_stamps
-        values[slow] = slow_values
+    stamps, values, _ = _extract(messages, kind, components, rate_covariance=False)
     return stamps, values
 
 
@@ -210,31 +233,30 @@ def extract_stamped_z(messages: Sequence[bytes], kind: Kind = "imu") -> tuple[ND
     return stamps, values[:, 0]
 
 
-_IMU_RATE_COVARIANCE_FROM_END: Final = 168  # angular_velocity_covariance[0]: after orientation (4 + 9) and rate (3)
+def extract_imu_rates(
+    messages: Sequence[bytes], components: str = AXES
+) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.bool_]]:
+    """Stamps, rate components and REP-145 validity of a batch of serialized Imu messages, in one pass.
 
+    A sample is valid unless ``angular_velocity_covariance[0]`` is :data:`NO_ESTIMATE` (−1): REP-145's "no
+    estimate of this quantity", which the emulator sets on the samples of an instance settling after a
+    reset (its rate is then a placeholder, 0.0 where the state was not finite).
 
-def extract_imu_rate_valid(messages: Sequence[bytes]) -> NDArray[np.bool_]:
-    """Whether each serialized Imu message has a rate estimate: ``angular_velocity_covariance[0]`` is not −1.
+    Parameters
+    ----------
+    messages : sequence of bytes
+        CDR bytes of ``sensor_msgs/msg/Imu`` messages.
+    components : str
+        As in :func:`extract_stamped_vector`.
 
-    REP-145's "no estimate", which the emulator sets on the samples of an instance settling after a reset
-    (168 bytes before the end of the message). The same layout check as :func:`extract_stamped_vector`; a
-    message outside it is decoded with rclpy.
+    Returns
+    -------
+    stamps : ndarray of int64, shape (M,)
+        header.stamp [ns].
+    values : ndarray of float64, shape (M, len(components))
+        angular_velocity components [rad/s].
+    valid : ndarray of bool, shape (M,)
+        False for the samples marked "no estimate".
     """
-    layout = LAYOUTS["imu"]
-    valid = np.empty(len(messages), dtype=bool)
-    for i, data in enumerate(messages):
-        length = len(data)
-        frame = int.from_bytes(data[12:16], "little") if length >= 16 else -1
-        if (
-            data[:2] == _LITTLE_ENDIAN_CDR
-            and frame >= 0
-            and int(layout.expected_length(np.array([frame], np.int64))[0]) == length
-        ):
-            start = length - _IMU_RATE_COVARIANCE_FROM_END
-            valid[i] = np.frombuffer(data, "<f8", 1, start)[0] != -1.0
-        else:
-            from rclpy.serialization import deserialize_message
-            from sensor_msgs.msg import Imu
-
-            valid[i] = deserialize_message(bytes(data), Imu).angular_velocity_covariance[0] != -1.0
-    return valid
+    stamps, values, covariance = _extract(messages, "imu", components, rate_covariance=True)
+    return stamps, values, covariance != NO_ESTIMATE

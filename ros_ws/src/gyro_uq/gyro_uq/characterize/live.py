@@ -58,7 +58,7 @@ from gyro_sim.core.resonators import GyroStateSpace
 from gyro_sim.device import Device, load_device
 from gyro_sim.messages import stamp_from_ns
 from gyro_sim.naming import IMU_DATA, IMU_DATA_RAW, RATE_INPUT, TRUTH_RATE, join_topic
-from gyro_uq.bag.cdr import extract_imu_rate_valid, extract_stamped_z
+from gyro_uq.bag.cdr import extract_imu_rates, extract_stamped_z
 from gyro_uq.characterize.bench_device import BenchRecord
 from gyro_uq.characterize.device_under_test import settling_time_of, specified_state_space
 from gyro_uq.characterize.errors import CharacterizationError, LiveRunError
@@ -587,7 +587,7 @@ class LiveDeviceUnderTest:
                     f"node overloaded, shedding {IMU_DATA_RAW}, or driven by another clock? see its /diagnostics)"
                 )
             if name == IMU_DATA:
-                valid = extract_imu_rate_valid(taken)
+                _, _, valid = extract_imu_rates(taken, "z")
                 if not valid.all():
                     raise LiveRunError(
                         f"{topic}: the node marked the samples at {describe_stamps(stamps[~valid])} invalid "

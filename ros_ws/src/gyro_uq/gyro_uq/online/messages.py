@@ -103,6 +103,7 @@ INSTANCE_FIELDS: Final = (
     "residual_std",
     "excited",
     "silent",
+    "invalid",
     "ensemble_expired",
     "segment",
 )
@@ -217,8 +218,8 @@ def uq_status(
     segment: tuple[int, str] | None = None,
     notes: Sequence[str] = (),
 ) -> DiagnosticStatus:
-    """The UQ node's DiagnosticStatus: WARN as soon as any sample is lost, duplicated, unmatched or late, when
-    nothing was received, or a stream is silent (stale); ERROR when a stream is dead.
+    """The UQ node's DiagnosticStatus: WARN as soon as any sample is lost, duplicated, unmatched, late or
+    invalid, when nothing was received, or a stream is silent (stale); ERROR when a stream is dead.
 
     ``notes``: further problems (e.g. instances announcing other axes than the node's); each makes it WARN.
 
@@ -252,6 +253,10 @@ def uq_status(
             parts = [f"{t[k]} {k}" for k in keys if t.get(k)]
             if parts:
                 problems.append(f"{stream}: {', '.join(parts)}")
+    for stream, t in totals.items():
+        if t.get("invalid"):
+            level = max(level, DiagnosticStatus.WARN)
+            problems.append(f"{stream}: {t['invalid']} invalid (no estimate, or not finite; not used)")
     if liveness is not None:
         dead, stale, never = liveness.keys(DEAD), liveness.keys(STALE), liveness.keys(NEVER)
         if dead:

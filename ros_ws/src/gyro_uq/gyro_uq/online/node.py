@@ -83,7 +83,7 @@ from std_msgs.msg import Float64MultiArray
 
 from gyro_sim.naming import instance_index, join_topic
 from gyro_sim.shutdown import shutdown, spin_until_stopped, stop_on_signals
-from gyro_uq.bag.cdr import Kind, extract_stamped_vector, extract_stamped_z
+from gyro_uq.bag.cdr import extract_imu_rates, extract_stamped_vector
 from gyro_uq.bag.errors import BagError
 from gyro_uq.bag.metadata_records import RUN_RECORD, parameter_records
 from gyro_uq.bag.qos import QosProfile
@@ -427,12 +427,16 @@ class UqNode(Node):
             if not parts:
                 continue
             self._received[stream] += len(parts)
-            kind: Kind = "vector3_stamped" if stream == "truth" else "imu"
             # A triad's message carries (x, y, z); a single-axis gyro's only z is read.
-            extract = extract_stamped_z if self.config.axes == "z" else extract_stamped_vector
-            stamps, values = extract(parts, kind)
+            components = "z" if self.config.axes == "z" else "xyz"
+            valid = None
+            if stream == "truth":
+                stamps, values = extract_stamped_vector(parts, "vector3_stamped", components)
+            else:
+                stamps, values, valid = extract_imu_rates(parts, components)
             segment = self.run.index
-            self.run.add(stream, np.repeat(np.asarray(keys, np.int64), counts), stamps, values)
+            instances = np.repeat(np.asarray(keys, np.int64), counts)
+            self.run.add(stream, instances, stamps, values if components == "xyz" else values[:, 0], valid)
             if self.run.index != segment:
                 self.liveness.restart(now)
                 for s, key in zip([stream] * len(keys), keys, strict=True):

@@ -66,7 +66,9 @@ Per stream and instance (:class:`StreamCounters`): ``received``; ``duplicates`` 
 dropped); ``out_of_order`` (older than the newest seen); ``gaps`` (forward jumps over indices not received,
 as events); ``missing`` (indices between the first and the newest received that never arrived: the loss);
 ``late`` (arrived at or below the *publish horizon*: after the ensemble row of its time had been
-published; it still counts in the final statistics). Relative to the other instances of the stream:
+published; it still counts in the final statistics); ``invalid`` (arrived without a usable rate: marked
+"no estimate" by REP-145, as the emulator marks a settling instance, or with a non-finite component; not
+used, and not lost). Relative to the other instances of the stream:
 ``missing_start`` (its first sample is later than the earliest first sample of any instance: it joined
 late, or its first samples were lost) and ``missing_end`` (its newest is older than the newest of any
 instance). Per channel and instance: ``matched`` and ``unmatched`` (no truth arrived within
@@ -316,7 +318,14 @@ class UqAccumulator:
 
     # -- input
 
-    def add(self, stream: str, instance: int | ArrayLike, stamps_ns: ArrayLike, values: ArrayLike) -> int:
+    def add(
+        self,
+        stream: str,
+        instance: int | ArrayLike,
+        stamps_ns: ArrayLike,
+        values: ArrayLike,
+        valid: ArrayLike | None = None,
+    ) -> int:
         """Add samples of one stream, in arrival order (any mix of instances).
 
         Parameters
@@ -328,12 +337,16 @@ class UqAccumulator:
             header.stamp [ns].
         values : array_like of float, shape (M,), or (M, 3) with ``axes`` "xyz"
             Rate [rad/s]; for a triad one row (x, y, z) per sample. A sample with a non-finite component
-            is dropped whole.
+            is dropped whole and counted as ``invalid``.
+        valid : array_like of bool, shape (M,), optional
+            False for a sample that carries no estimate (REP-145: ``angular_velocity_covariance[0]`` = −1,
+            the emulator's mark on a settling instance): counted as ``invalid`` and dropped. Default: all
+            valid.
 
         Returns
         -------
         int
-            Samples accepted (M minus duplicates and non-finite values).
+            Samples accepted (M minus duplicates and invalid samples).
         """
         if stream not in STREAMS:
             raise ValueError(f"stream={stream!r} is not known; use one of {STREAMS}")
@@ -350,7 +363,13 @@ class UqAccumulator:
         if self.origin_ns is None:
             self.set_origin(int(stamps.min()) - self._period_ns)
         index = time_index_from_stamp(stamps, self._period_ns)
-        keep = np.asarray(np.isfinite(vals).all(axis=1), bool)  # a sample is kept or dropped whole
+        usable = np.asarray(np.isfinite(vals).all(axis=1), bool)  # a sample is kept or dropped whole
+        if valid is not None:
+            marks = np.asarray(valid, bool).reshape(-1)
+            if marks.shape != usable.shape:
+                raise ValueError(f"valid has {marks.size} entries for {usable.size} samples")
+            usable &= marks
+        keep = np.empty_like(usable)
         order = np.argsort(keys, kind="stable")
         sorted_keys = keys[order]
         bounds = np.flatnonzero(np.diff(sorted_keys)) + 1
@@ -359,7 +378,10 @@ class UqAccumulator:
             counters = self.counters.get((stream, key))
             if counters is None:
                 counters = self.counters[(stream, key)] = StreamCounters()
-            keep[rows] &= counters.observe(index[rows], self.published_through)
+            # An invalid sample arrived (its index is not missing) but is not used.
+            arrived = counters.observe(index[rows], self.published_through)
+            counters.invalid += int(np.count_nonzero(arrived & ~usable[rows]))
+            keep[rows] = arrived & usable[rows]
         keys, index, vals = keys[keep], index[keep], vals[keep]
         if index.size:
             top = int(index.max())
@@ -612,7 +634,8 @@ class UqAccumulator:
         -------
         dict of ndarray, shape (N,) each, sorted by instance
             ``instance``; the channel stream's ``received``, ``duplicates``, ``out_of_order``, ``late``,
-            ``gaps``, ``missing``, ``missing_start``, ``missing_end``, and ``truth_missing``; ``matched``,
+            ``gaps``, ``missing``, ``silent``, ``invalid``, ``missing_start``, ``missing_end``, and
+            ``truth_missing``; ``matched``,
             ``unmatched``; ``steady_count``,
             ``error_mean``, ``error_std``, ``error_mean_ci_low``/``_high`` (Student t; correlated samples make
             it optimistic), ``rate_mean``, ``rate_std`` [rad/s]; ``bias`` [rad/s], ``bias_stderr``,

@@ -1,4 +1,5 @@
-"""Arrival bookkeeping of one stream of one instance: received, duplicates, out of order, late, gaps, missing.
+"""Arrival bookkeeping of one stream of one instance: received, duplicates, out of order, late, gaps, missing,
+invalid.
 
 The meanings of the counters are stated in :mod:`gyro_uq.stats.accumulator`; the coverage of the time indices
 received is an :class:`~gyro_uq.stats.intervals.IntervalSet`, from which duplicates, gaps and the loss are read.
@@ -28,9 +29,10 @@ __all__ = ["LOSS_COUNTERS", "MAX_COVERAGE_INTERVALS", "MAX_MISSING_RANGES", "Str
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
 
-LOSS_COUNTERS: Final = ("received", "duplicates", "out_of_order", "late", "gaps", "missing", "silent")
+LOSS_COUNTERS: Final = ("received", "duplicates", "out_of_order", "late", "gaps", "missing", "silent", "invalid")
 _SUMMED: Final = (
     "received",
+    "invalid",
     "duplicates",
     "out_of_order",
     "late",
@@ -51,6 +53,7 @@ class StreamCounters:
     """Arrival bookkeeping of one stream of one instance (meanings in the module docstring)."""
 
     received: int = 0
+    invalid: int = 0
     duplicates: int = 0
     out_of_order: int = 0
     late: int = 0

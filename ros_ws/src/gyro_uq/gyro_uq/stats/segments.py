@@ -96,26 +96,35 @@ class SegmentedRun:
             self.current.expect(stream, instance)
         return self.current
 
-    def add(self, stream: str, instance: int | ArrayLike, stamps_ns: ArrayLike, values: ArrayLike) -> int:
+    def add(
+        self,
+        stream: str,
+        instance: int | ArrayLike,
+        stamps_ns: ArrayLike,
+        values: ArrayLike,
+        valid: ArrayLike | None = None,
+    ) -> int:
         """:meth:`UqAccumulator.add`, starting a new segment at a jump of the stamps beyond ``segment_gap``."""
         stamps = np.asarray(stamps_ns).reshape(-1)
         acc = self.current
         span = acc.run_span()
         if span is None or stamps.size == 0 or not np.issubdtype(stamps.dtype, np.integer):
-            return acc.add(stream, instance, stamps, values)
+            return acc.add(stream, instance, stamps, values, valid)
         index = time_index_from_stamp(stamps.astype(np.int64), self.settings.sample_period_ns)
         jumped = (index > span[1] + self._gap) | (index < span[0] - self._gap)
         if not jumped.any():
-            return acc.add(stream, instance, stamps, values)
+            return acc.add(stream, instance, stamps, values, valid)
         keys = np.broadcast_to(np.asarray(instance, np.int64), stamps.shape)
         vals = np.asarray(values, np.float64)
         # One value per sample (axes z), or one (x, y, z) row per sample (a triad): split by rows.
         vals = vals.reshape(-1) if self.settings.axes == "z" else vals.reshape(stamps.size, -1)
-        accepted = acc.add(stream, keys[~jumped], stamps[~jumped], vals[~jumped]) if (~jumped).any() else 0
+        marks = np.ones(stamps.size, bool) if valid is None else np.asarray(valid, bool).reshape(-1)
+        before = ~jumped
+        accepted = acc.add(stream, keys[before], stamps[before], vals[before], marks[before]) if before.any() else 0
         first = int(np.flatnonzero(jumped)[0])
         seconds = (int(index[first]) - span[1]) * self.settings.sample_period
         self.new_segment(f"{stream} stamps jumped {seconds:+.3f} s from the newest stamp of segment {self.index}")
-        return accepted + self.add(stream, keys[jumped], stamps[jumped], vals[jumped])
+        return accepted + self.add(stream, keys[jumped], stamps[jumped], vals[jumped], marks[jumped])
 
     def summary(self) -> dict[str, Any]:
         """The current segment's summary with the segment list and the ended segments (module docstring)."""

@@ -121,6 +121,7 @@ def summary_markdown(summary: Mapping[str, Any], title: str = "Monte Carlo stati
         "missing_start",
         "missing_end",
         "silent",
+        "invalid",
         "gaps",
         "duplicates",
         "out_of_order",
@@ -134,7 +135,9 @@ def summary_markdown(summary: Mapping[str, Any], title: str = "Monte Carlo stati
         "missing: time indices between an instance's first and newest sample that never arrived; missing_start / "
         "missing_end: samples before an instance's first / after its newest that other instances have; late: "
         "arrived after its ensemble row was published (still in these final statistics); unmatched: no truth; "
-        "silent: samples not delivered by an instance silent for at least stale_timeout. Which samples are missing "
+        "silent: samples not delivered by an instance silent for at least stale_timeout; invalid: arrived without "
+        "a usable rate (REP-145 'no estimate', the emulator's mark on a settling instance, or not finite) and not "
+        "used. Which samples are missing "
         "(sample numbers k, stamp = origin + k·P) is listed per stream and instance under `loss_per_instance` in "
         "the JSON summary."
     )
