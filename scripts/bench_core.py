@@ -15,7 +15,9 @@ device has every IEEE 952 term on (bias instability B, rate random walk K, a Gau
 bias, g-sensitivity under a constant 1 g, bias and scale-factor temperature coefficients under a constant
 35 °C input, quantization), against the same part with white noise alone, their calls interleaved in one
 loop so that both see the same machine, in calls of 1 s of output; the slowdown is the ratio of their
-median call times (target: at most 1.2), with the quartiles of the per-pair ratios as its spread. One
+median call times (target: at most 1.2), with the quartiles of the per-pair ratios as its spread. A third
+part, interleaved too, has every term on and a 10 % spread of the white noise density N over its
+instances (each instance its own N: the innovations filter must not run a recursion per instance). One
 retune of the resonator (what a moving temperature costs per RETUNE_STEP) is timed at the same count.
 
 Usage: .venv/bin/python scripts/bench_core.py [--quick] [--error-model-only]
@@ -129,11 +131,19 @@ def error_model_cost(count: int, min_wall: float) -> dict[str, float]:
     of each part and the wall time of one resonator retune.
     """
     every, white = error_model_devices()
+    # The every-term device again, with a 10 % spread of N over the population: every instance has its own
+    # white noise, which must not cost a recursion per instance (gyro_sim.core.errors.innovations).
+    nominal_n = float(every.drift_noise["rate_noise_density"])
+    spread = [*UNCERTAIN, Uncertainty("rate_noise_density", nominal_n, 0.1 * nominal_n)]
     parts: dict[str, GyroPart] = {}
     setup: dict[str, float] = {}
-    for label, device in (("white", white), ("every", every)):
+    for label, device, uncertain in (
+        ("white", white, UNCERTAIN),
+        ("every", every, UNCERTAIN),
+        ("spread", every, spread),
+    ):
         start = time.perf_counter()
-        parts[label] = build_part(device, count, seed=1, uncertainties=UNCERTAIN)
+        parts[label] = build_part(device, count, seed=1, uncertainties=uncertain)
         setup[label] = time.perf_counter() - start
     # 1 s of output per call (at most 1e7 instance-samples): calls much longer than the scheduler's time
     # slice, so that a preempted slice moves a call's time by little (100 ms calls at 1,000 instances
@@ -142,21 +152,22 @@ def error_model_cost(count: int, min_wall: float) -> dict[str, float]:
     still = np.zeros(chunk)
 
     def call(label: str) -> None:
-        if label == "every":
+        if label != "white":
             parts[label].advance(chunk, still, acceleration=ACCELERATION, temperature=TEMPERATURE, outputs=("rate",))
         else:
             parts[label].advance(chunk, still, outputs=("rate",))
 
-    call("white")  # JIT (or load the cached kernels)
-    call("every")
-    walls: dict[str, list[float]] = {"white": [], "every": []}
+    walls: dict[str, list[float]] = {label: [] for label in parts}
+    for label in parts:
+        call(label)  # JIT (or load the cached kernels)
     start = time.perf_counter()
     while time.perf_counter() - start < min_wall or len(walls["every"]) < 7:
-        for label in ("white", "every"):
+        for label in parts:
             begin = time.perf_counter()
             call(label)
             walls[label].append(time.perf_counter() - begin)
     white_walls, every_walls = np.array(walls["white"]), np.array(walls["every"])
+    spread_walls = np.array(walls["spread"])
     simulated = chunk / 1000.0
     part = parts["every"]
     start = time.perf_counter()
@@ -167,6 +178,9 @@ def error_model_cost(count: int, min_wall: float) -> dict[str, float]:
         "white_rtf": simulated / float(np.median(white_walls)),
         "every_rtf": simulated / float(np.median(every_walls)),
         "ratio": float(np.median(every_walls) / np.median(white_walls)),
+        "spread_rtf": simulated / float(np.median(spread_walls)),
+        "spread_ratio": float(np.median(spread_walls) / np.median(white_walls)),
+        "setup_spread": setup["spread"],
         "setup_white": setup["white"],
         "setup_every": setup["every"],
         "retune": retune,
@@ -176,6 +190,8 @@ def error_model_cost(count: int, min_wall: float) -> dict[str, float]:
         # A long call is a low RTF: the RTF's lower quartile is the call time's upper quartile.
         out[f"white_rtf_q{q}"] = simulated / float(np.percentile(white_walls, 100 - q))
         out[f"every_rtf_q{q}"] = simulated / float(np.percentile(every_walls, 100 - q))
+        out[f"spread_rtf_q{q}"] = simulated / float(np.percentile(spread_walls, 100 - q))
+        out[f"spread_ratio_q{q}"] = float(np.percentile(spread_walls / white_walls, q))
     parts.clear()
     gc.collect()
     return out
@@ -190,9 +206,9 @@ def amplitude(times: np.ndarray, signal: np.ndarray) -> float:
 def report_error_model_cost(count: int, quick: bool) -> dict[str, float]:
     """Print the every-term-on case (:func:`error_model_cost`) and return its figures."""
     print(f"\n== every IEEE 952 term on against white noise alone: GyroPart, adis16495, 1 kHz, {count} instances")
-    print("   calls interleaved (white, every, white, ...); RTF from the median call, [quartiles]; rate only")
+    print("   calls interleaved (white, every, spread, white, ...); RTF from the median call, [quartiles]; rate only")
     cost = error_model_cost(count, 20.0 if quick else 40.0)
-    for label, name in (("white noise alone", "white"), ("every term on", "every")):
+    for label, name in (("white noise alone", "white"), ("every term on", "every"), ("... N spread 10 %", "spread")):
         print(
             f"{label:>20}: RTF {cost[f'{name}_rtf']:>7.3g} [{cost[f'{name}_rtf_q25']:.3g}, "
             f"{cost[f'{name}_rtf_q75']:.3g}]  set-up {cost[f'setup_{name}']:.1f} s"
@@ -200,6 +216,10 @@ def report_error_model_cost(count: int, quick: bool) -> dict[str, float]:
     print(
         f"{'slowdown':>20}: {cost['ratio']:.2f} x (per-pair ratios, quartiles [{cost['ratio_q25']:.2f}, "
         f"{cost['ratio_q75']:.2f}], {cost['calls']:.0f} pairs of calls)"
+    )
+    print(
+        f"{'with N spread':>20}: {cost['spread_ratio']:.2f} x [{cost['spread_ratio_q25']:.2f}, "
+        f"{cost['spread_ratio_q75']:.2f}] (every instance its own N: a second normal per sample, no recursion each)"
     )
     print(f"{'one retune':>20}: {cost['retune']:.2f} s (the resonator's step maps at a new temperature)")
     return cost

@@ -9,7 +9,7 @@ state-space matrices: a sample is the mean of the error over its interval I_k = 
 * white (N² δ(t − s)): Var = N²/h_k.
 
 Statistical bounds are 4 standard errors (Var of a covariance estimate of jointly normal samples is
-(C_kk C_ll + C_kl²)/n), 36 entries per check: a false alarm of about 2e-3 per run.
+(C_kk C_ll + C_kl²)/n), 36 entries per check, two checks: a false alarm of about 5e-3 per run.
 """
 
 from __future__ import annotations
@@ -29,10 +29,11 @@ from gyro_sim.device.build import build_part
 
 Z = 4.0
 SIGMA, TAU, WALK, WHITE = 1.0, 0.5, 1.0, 0.7  # rad/s, s, rad/s/√s, rad/s/√Hz: comparable shares below
+MORE_WHITE = 1.4  # rad/s/√Hz: instances of the same filter group with twice the white noise
 LENGTHS = (0.5, 0.5, 0.5, 0.5, 0.2, 0.2, 0.2, 0.2)  # s: the sample length changes after the fourth
 
 
-def _reference(lengths: tuple[float, ...]) -> np.ndarray:
+def _reference(lengths: tuple[float, ...], white: float = WHITE) -> np.ndarray:
     starts = np.concatenate([[0.0], np.cumsum(lengths)])
     count = len(lengths)
     cov = np.zeros((count, count))
@@ -42,7 +43,7 @@ def _reference(lengths: tuple[float, ...]) -> np.ndarray:
             if k == m:
                 a = hk / TAU
                 gm = 2.0 * SIGMA**2 * (a - 1.0 + math.exp(-a)) / a**2
-                cov[k, k] = gm + WALK**2 * (starts[k] + hk / 3.0) + WHITE**2 / hk
+                cov[k, k] = gm + WALK**2 * (starts[k] + hk / 3.0) + white**2 / hk
             else:
                 gap = starts[m] - starts[k + 1]
                 gm = (
@@ -64,22 +65,30 @@ def test_samples_have_the_exact_joint_law_from_power_on_through_a_change_of_samp
     K²h/3), the gains move with P_k, and the sample length changes. Power (computed by changing the model
     in a scratch run): leaving out the cross-covariance of the state noise with the sample's own noise puts
     an entry 102 SE off; starting from the settled gains (P_0 = P_∞) 157 SE; the bound is 4 SE.
+
+    Another 200,000 instances in the same filter have twice the white noise (MORE_WHITE): they share the
+    group's recursion (its N is the smaller one) and draw the rest as extra white noise, so they must have
+    the joint law with MORE_WHITE. Without the extra noise their variances would be (1.4² − 0.7²)/h short,
+    over 100 SE at every sample.
     """
     n = 200_000
-    keys = instance_keys(11, np.arange(n), "noise")
+    keys = instance_keys(11, np.arange(2 * n), "noise")
+    white = np.repeat([WHITE, MORE_WHITE], n)
     noise_filter = InnovationsFilter(
-        keys, np.full((n, 1), SIGMA), np.full((n, 1), TAU), np.full(n, WALK), np.full(n, WHITE)
+        keys, np.full((2 * n, 1), SIGMA), np.full((2 * n, 1), TAU), np.full(2 * n, WALK), white
     )
-    samples = np.zeros((n, len(LENGTHS)))
+    assert noise_filter.groups == 1
+    samples = np.zeros((2 * n, len(LENGTHS)))
     for k, h in enumerate(LENGTHS):
-        column = np.zeros((n, 1))
+        column = np.zeros((2 * n, 1))
         noise_filter.advance(k, 1, h, column)
         samples[:, k] = column[:, 0]
-    reference = _reference(LENGTHS)
-    estimate = samples.T @ samples / n
-    se = np.sqrt((np.outer(np.diag(reference), np.diag(reference)) + reference**2) / n)
-    assert np.all(np.abs(estimate - reference) < Z * se), np.round((estimate - reference) / se, 1)
-    assert np.all(np.abs(samples.mean(axis=0)) < Z * np.sqrt(np.diag(reference) / n))
+    for part, level in ((samples[:n], WHITE), (samples[n:], MORE_WHITE)):
+        reference = _reference(LENGTHS, level)
+        estimate = part.T @ part / n
+        se = np.sqrt((np.outer(np.diag(reference), np.diag(reference)) + reference**2) / n)
+        assert np.all(np.abs(estimate - reference) < Z * se), (level, np.round((estimate - reference) / se, 1))
+        assert np.all(np.abs(part.mean(axis=0)) < Z * np.sqrt(np.diag(reference) / n))
 
 
 def _no_deterministic_terms(device: str) -> dict[str, float]:
@@ -90,15 +99,19 @@ def _no_deterministic_terms(device: str) -> dict[str, float]:
     return parameters
 
 
-@pytest.mark.parametrize(("axes", "band_high"), [("z", 1000.0), ("xyz", 1000.0), ("z", 1e5)])
-def test_the_kernel_draws_what_the_error_model_draws(axes: str, band_high: float) -> None:
+@pytest.mark.parametrize(
+    ("axes", "band_high", "groups"), [("z", 1000.0, 1), ("xyz", 1000.0, 1), ("z", 1e5, 1), ("xyz", 1000.0, 2)]
+)
+def test_the_kernel_draws_what_the_error_model_draws(axes: str, band_high: float, groups: int) -> None:
     """The stepping kernel's copy of the filter (part felt rate at zero input) against ErrorModel.advance
-    with the same keys and N, in calls of 300 and 400 samples; one group (12 states, the kernel's unrolled
-    code; 16 with the band to 1e5 s, its loop), then two groups (the population's N changed for half the
-    instances at run time, the loop).
+    with the same keys and N, in calls of 300 and 400 samples: one group (12 states, the kernel's unrolled
+    code; 16 with the band to 1e5 s, its loop) or two (a Gauss–Markov σ per instance, the loop). Then the
+    population's N doubles at run time for some instances (z: 3 of the 6, in one block of eight; xyz: the
+    first block of the 18 resonators' three): one normal pair per sample in a block with such an instance
+    (the extra white noise beyond the group's N), one normal per sample in the others.
 
     Both run the same recursion in the same order, so they agree to rounding (a defect in either copy,
-    a wrong state, gain or sample index, is of the size of the samples themselves).
+    a wrong state, gain, normal or sample index, is of the size of the samples themselves).
     """
     device = load_device("adis16495")
     parameters = dict(
@@ -106,6 +119,9 @@ def test_the_kernel_draws_what_the_error_model_draws(axes: str, band_high: float
     )
     part = build_part(dataclasses.replace(device, error_parameters=parameters), 6, seed=5, axes=axes)
     count = part.population.count
+    if groups == 2:  # the same resonators, a Gauss–Markov σ of 2e-4 or 4e-4 rad/s
+        parameters["bias_stddev"] = np.where(np.arange(count) % 2 == 0, 2e-4, 4e-4)
+        part = GyroPart(part.population, axes=axes, error_parameters=parameters, output_rate=part.output_rate)
     white = part.simulator.drift_noise["rate_noise_density"].copy()
     model = ErrorModel(part.population.noise_keys, dict(parameters, rate_noise_density=white))
     h = 1.0 / part.output_rate
@@ -115,21 +131,23 @@ def test_the_kernel_draws_what_the_error_model_draws(axes: str, band_high: float
     expected = model.advance(300, h)
     np.testing.assert_allclose(felt.reshape(count, -1), expected, rtol=0.0, atol=1e-12 * np.abs(expected).max())
     noise_filter = part.simulator.rate_noise_filter
-    assert noise_filter is not None and noise_filter.groups == 1
+    assert noise_filter is not None and noise_filter.groups == groups
     assert noise_filter.states == (12 if band_high == 1000.0 else 16)
 
-    changed = np.where(np.arange(count) % 2 == 0, 2.0 * white, white)
+    boosted = np.arange(count) < min(8, count // 2)  # z: 3 of the 6 in one block; xyz: the first of three
+    changed = np.where(boosted, 2.0 * white, white)
     part.simulator.update_drift_noise({"rate_noise_density": changed})
     model.noise_filter.set_white_noise(changed)
+    assert np.all((model.noise_filter.extra_white(h) > 0.0) == boosted)
     rate = np.zeros((3, 400)) if axes == "xyz" else np.zeros(400)
     felt = part.advance(400, rate, outputs=("felt_rate",)).felt_rate
     assert felt is not None
     expected = model.advance(400, h)
-    assert part.simulator.rate_noise_filter.groups == 2
+    assert part.simulator.rate_noise_filter.groups == groups  # N splits no group
     np.testing.assert_allclose(felt.reshape(count, -1), expected, rtol=0.0, atol=1e-12 * np.abs(expected).max())
-    # The doubled N shows: the even instances' sample variance is about (2N)²/h plus the slower terms.
+    # The doubled N shows: those instances' sample variance is about (2N)²/h plus the slower terms.
     late = expected[:, 100:]
-    assert np.var(late[0::2]) > 3.0 * np.var(late[1::2])
+    assert np.var(late[boosted]) > 3.0 * np.var(late[~boosted])
 
 
 def test_a_flicker_band_wider_than_the_kernel_carries_is_refused_with_its_size() -> None:

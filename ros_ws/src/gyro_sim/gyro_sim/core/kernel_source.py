@@ -117,7 +117,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from gyro_sim.core.random_streams import normal_pair
+from gyro_sim.core.random_streams import SPLIT_PAIRS, normal_pair
 from gyro_sim.core.simd import float_to_bits, prefer_wide_vectors
 
 RENORMALISE_EVERY = {renormalise}
@@ -173,6 +173,11 @@ def advance_blocks(
         for lane in range({lanes}):
             noisy = noisy or {noise_scale} != 0.0
             drifting = drifting or {drift_c} != 0.0
+        # A lane whose white noise exceeds its filter group's: the block draws two normals per sample
+        # (instances only: padding lanes copy instance 0).
+        split = False
+        for lane in range(lanes):
+            split = split or {white_extra} != 0.0
 {filter_constants}
         # A held error or scale is written once per call: the error into its base row when the filter
         # adds to it per sample, else straight into the error row.
@@ -191,7 +196,14 @@ def advance_blocks(
                 # One normal per output sample (the noise is held over the output period), two per pair.
                 # Calls start on a sample boundary, so the sample index is a count, not a division.
                 sample = first_sample + m
-                if (sample & 1) == 0 or k == 0:
+                if split:
+                    # Both normals of a pair of its own: the innovation's, and the extra white noise's.
+                    pair = SPLIT_PAIRS + np.uint64(sample)
+                    for lane in range({lanes}):
+                        first_normal, second_normal = normal_pair(float_to_bits({key}), pair)
+                        {noise} = first_normal
+                        {spare} = second_normal
+                elif (sample & 1) == 0 or k == 0:
                     pair = np.uint64(sample >> 1)
                     odd = (sample & 1) == 1
                     for lane in range({lanes}):
@@ -236,7 +248,7 @@ def advance_blocks(
                                 x = d[at + 3 * {lanes}]
                                 y3 += x
                                 d[at + 3 * {lanes}] = filter_a[g, j + 3] * x + filter_gain[g, m, j + 3] * e
-                            y = e + ((y0 + y1) + (y2 + y3))
+                            y = e + ((y0 + y1) + (y2 + y3)) + {white_extra} * {spare}
                             {error} = ({error_base} if has_error else 0.0) + y
             if drifting:
                 t = (index + 0.5) * step
@@ -371,7 +383,8 @@ def _filter_unrolled(rows: dict[str, int]) -> str:
         x = _row(rows[f"f{j}"])
         lines += [f"    x = {x}", f"    y{j % FILTER_ACCUMULATORS} += x", f"    {x} = a_{j} * x + k_{j} * e"]
     error = _row(rows["error"])
-    lines.append("    y = e + ((y0 + y1) + (y2 + y3))")
+    # The extra white noise is 0 unless the block draws two normals per sample (then spare is its normal).
+    lines.append(f"    y = e + ((y0 + y1) + (y2 + y3)) + {_row(rows['white_extra'])} * {_row(rows['spare'])}")
     lines.append(f"    {error} = ({_row(rows['error_base'])} if has_error else 0.0) + y")
     return "\n".join(" " * 24 + line for line in lines)
 

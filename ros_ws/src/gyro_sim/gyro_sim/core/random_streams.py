@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from gyro_sim.core.simd import bits_to_float, float_to_bits
 
-__all__ = ["GOLDEN", "normal_pair", "standard_normals"]
+__all__ = ["GOLDEN", "SPLIT_PAIRS", "normal_pair", "standard_normals"]
 
 GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -90,6 +90,12 @@ def _sincos_turns(t: float) -> tuple[float, float]:
     sine = sine_sign * (cos_x if swap else sin_x)
     cosine = cosine_sign * (sin_x if swap else cos_x)
     return sine, cosine
+
+
+SPLIT_PAIRS = np.uint64(1 << 62)
+"""First pair counter of the two-normals-per-sample scheme: sample k takes pair SPLIT_PAIRS + k (both of its
+normals), apart from the one-normal scheme's pairs k >> 1, so that a stream switching schemes never reuses
+a normal (:mod:`gyro_sim.core.errors.innovations`)."""
 
 
 @njit(cache=True, inline="always")

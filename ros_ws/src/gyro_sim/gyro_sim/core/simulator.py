@@ -303,9 +303,11 @@ class GyroSimulator:
         # white noise is one of the filter's terms, and the normal drives the filter.
         if self._noise_filter is None:
             blocks.set("noise_scale", noise["rate_noise_density"] * np.sqrt(self.output_rate))
+            blocks.set("white_extra", 0.0)
         else:
             blocks.set("noise_scale", 0.0)
             self._noise_filter.set_white_noise(noise["rate_noise_density"])
+            blocks.set("white_extra", self._noise_filter.extra_white(1.0 / self.output_rate))
         blocks.set("drift_c", noise["drift_coefficient"])
         blocks.set("drift_a", noise["drift_exponent"])
 

@@ -54,7 +54,7 @@ __all__ = [
 
 RENORMALISE_EVERY = 1 << 16
 KERNEL_CACHE_ENV = "GYRO_SIM_KERNEL_CACHE"
-KERNEL_VERSION = 4  # part of the generated file's name: bump when the template's meaning changes
+KERNEL_VERSION = 5  # part of the generated file's name: bump when the template's meaning changes
 FILTER_CAPACITY = 24
 """States of the innovations filter a kernel carries (gyro_sim.core.errors.innovations): a flicker band of
 up to about eight decades with the Gauss–Markov bias and the random walk. Padded to a multiple of FILTER_CHUNK;
@@ -75,6 +75,8 @@ _FIXED_ROWS = (
     "mean_zs_re", "mean_zs_im", "mean_zd_re", "mean_zd_im", "mean_rate",
     # per-instance constants
     "bias", "noise_scale", "drift_c", "drift_a", "sf_re", "sf_im", "inv_sf_sq", "rest_re", "rest_im", "key",
+    # the white noise beyond the filter group's (InnovationsFilter.extra_white), per output sample
+    "white_extra",
     # scratch: the held noise normal and its pair, drift, per-instance input rate, saturation count,
     # and the input-referred sensor error and scale of the current output sample (held over its steps),
     # the error's part from the caller when the filter adds its own

@@ -17,12 +17,20 @@ A change of the sample length or of the model between samples is exact too (the 
 A, Q, s, r).
 
 P_k, K_k and S_k do not depend on the instance, only on its parameters: instances are grouped by equal
-parameters, the recursion runs once per group and sample (O(n²)), and each instance costs 2n multiply-
-adds and one normal per sample. The normals are those of the stepping kernel's white noise
-(:func:`~gyro_sim.core.random_streams.standard_normals`: number k of the stream drives sample k), from a
+parameters of the processes, the recursion runs once per group and sample (O(n²)), and each instance costs
+2n multiply-adds and one normal per sample. The normals are those of the stepping kernel's white noise
+(:func:`~gyro_sim.core.random_streams.normal_pair`: number k of the stream drives sample k), from a
 stream keyed by the instance's noise key and the turn-on seed; the kernel runs the same recursion in its
 sample loop (:meth:`~gyro_sim.core.simulator.GyroSimulator.set_rate_noise_filter`), so a part's error
 costs about a tenth of a physics step.
+
+The white noise density N does not split a group (a population with a spread of N would otherwise make a
+group, and a recursion, of every instance: 30 times slower at 1,000 instances). A group's recursion takes
+the smallest N of its members, N_g; a member with a larger N adds independent white noise of density
+√(N² − N_g²), which keeps its exact law (independent white noises add their variances, and white noise is
+the only term of r that N changes). Its block of eight instances then takes both normals of a pair per
+sample (pair :data:`~gyro_sim.core.random_streams.SPLIT_PAIRS` + k), one for the innovation and one for
+the extra noise.
 
 The filter keeps its states in the output's basis, u_j = c_j·x̂_j, so that a sample is y = e + Σ_j u_j and
 u_j ← a_j·u_j + c_j·K_j·e (additions and multiply-adds, which a core runs side by side). A new sample
@@ -40,7 +48,7 @@ from numba import njit, prange
 from numpy.typing import NDArray
 
 from gyro_sim.core.errors.processes import SampleModel, sample_model
-from gyro_sim.core.random_streams import standard_normals
+from gyro_sim.core.random_streams import SPLIT_PAIRS, normal_pair
 
 __all__ = ["FILTER_LANES", "InnovationsFilter", "riccati_gains"]
 
@@ -107,28 +115,40 @@ def riccati_gains(
 
 @njit(cache=True, parallel=True, fastmath={"contract"}, error_model="numpy", boundscheck=False)
 def _generate(
-    normals: NDArray[np.float64],
+    keys: NDArray[np.uint64],
+    first_sample: int,
     state: NDArray[np.float64],
     decay: NDArray[np.float64],
     gain: NDArray[np.float64],
     innovation_sd: NDArray[np.float64],
     group: NDArray[np.int64],
+    extra_sd: NDArray[np.float64],
     out: NDArray[np.float64],
 ) -> None:
-    # state (B, n, 8) block-major, lanes last, in the output basis; normals and out (N, T). The same
-    # operations in the same order as the stepping kernel's filter (kernel_source: FILTER_ACCUMULATORS
-    # partial sums), lane by lane.
+    # state (B, n, 8) block-major, lanes last, in the output basis; out (N, T). The same normals and the
+    # same operations in the same order as the stepping kernel's filter (kernel_source: FILTER_ACCUMULATORS
+    # partial sums, a block takes two normals per sample when one of its lanes has extra white noise).
     count = out.shape[0]
     n = state.shape[1]
     for block in prange(state.shape[0]):
         u = state[block]
         first = block * FILTER_LANES
         lanes = min(FILTER_LANES, count - first)
+        split = False
+        for lane in range(lanes):
+            split = split or extra_sd[first + lane] != 0.0
         for t in range(out.shape[1]):
+            sample = first_sample + t
             for lane in range(lanes):
                 i = first + lane
+                if split:
+                    z, z_extra = normal_pair(keys[i], SPLIT_PAIRS + np.uint64(sample))
+                else:
+                    a, b = normal_pair(keys[i], np.uint64(sample >> 1))
+                    z = b if sample & 1 else a
+                    z_extra = 0.0
                 g = group[i]
-                e = innovation_sd[g, t] * normals[i, t]
+                e = innovation_sd[g, t] * z
                 y0 = 0.0
                 y1 = 0.0
                 y2 = 0.0
@@ -145,7 +165,7 @@ def _generate(
                     else:
                         y3 += uj
                     u[j, lane] = decay[g, j] * uj + gain[g, t, j] * e
-                out[i, t] += e + ((y0 + y1) + (y2 + y3))
+                out[i, t] += e + ((y0 + y1) + (y2 + y3)) + extra_sd[i] * z_extra
 
 
 class InnovationsFilter:
@@ -187,6 +207,8 @@ class InnovationsFilter:
         self._model: SampleModel | None = None
         self._model_step: float | None = None
         self._basis: NDArray[np.float64] | None = None  # c of the states' output basis, per group
+        self._white = np.zeros(self.count)
+        self._group_white = np.zeros(0)
         self._regroup(np.broadcast_to(np.asarray(white, dtype=np.float64), (self.count,)).copy(), initial=True)
 
     @property
@@ -199,10 +221,19 @@ class InnovationsFilter:
         return int(self._rows.shape[0])
 
     def _regroup(self, white: NDArray[np.float64], initial: bool = False) -> None:
-        # A group is a set of instances with equal parameters and, after the start, equal history of P.
+        # A group is a set of instances with equal parameters of the processes and, after the start, equal
+        # history of P. The white noise does not split groups: a group filters the smallest N of its
+        # members, N_g, and a member with more draws the rest, √(N² − N_g²), as independent white noise
+        # (a second normal per sample; the sum has the member's exact law). Otherwise a population with
+        # a spread of N would make a group, and a Riccati recursion, of every instance.
         previous = np.zeros(self.count) if initial else self._group.astype(np.float64)
-        rows = np.column_stack([self._sigma, self._tau, self._walk, white, previous])
+        rows = np.column_stack([self._sigma, self._tau, self._walk, previous])
         unique, first, inverse = np.unique(rows, axis=0, return_index=True, return_inverse=True)
+        members = inverse.reshape(-1)
+        group_white = np.full(unique.shape[0], np.inf)
+        np.minimum.at(group_white, members, white)
+        self._white = white
+        self._group_white = group_white
         if initial:
             variance = unique[:, : self.processes] ** 2
             covariance = np.zeros((unique.shape[0], self.states, self.states))
@@ -227,13 +258,19 @@ class InnovationsFilter:
         if self._model is None or self._model_step != h:
             p = self.processes
             rows = self._rows
-            model = sample_model(rows[:, :p], rows[:, p : 2 * p], rows[:, 2 * p], rows[:, 2 * p + 1], h, self.walking)
+            model = sample_model(rows[:, :p], rows[:, p : 2 * p], rows[:, 2 * p], self._group_white, h, self.walking)
             if self._basis is not None:
                 self._rescale(model.output_gain / self._basis)
             self._basis = model.output_gain
             self._model = model
             self._model_step = h
         return self._model
+
+    def extra_white(self, h: float) -> NDArray[np.float64]:
+        """Standard deviation of each instance's white noise beyond its group's, per sample of length ``h``
+        [rad/s], shape (N,): √((N² − N_g²)/h), 0 where the instance has its group's N."""
+        excess = np.maximum(self._white**2 - self._group_white[self._group] ** 2, 0.0)
+        return np.sqrt(excess / h)
 
     def _per_instance(self, values: NDArray[np.float64]) -> NDArray[np.float64]:
         """Per-group rows (G, n) as the state's block layout (B, n, 8), padding lanes from instance 0."""
@@ -275,8 +312,7 @@ class InnovationsFilter:
         if self.count == 0 or samples == 0:
             return
         decay, gain, sd = self.coefficients(samples, h)
-        normals = standard_normals(self.keys, first_sample, samples)
-        _generate(normals, self.state, decay, gain, sd, self._group, out)
+        _generate(self.keys, first_sample, self.state, decay, gain, sd, self._group, self.extra_white(h), out)
 
     def _instance_major(self) -> NDArray[np.float64]:
         """The states (B, n, 8) as (N, n)."""
