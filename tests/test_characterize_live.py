@@ -40,7 +40,9 @@ from gyro_uq.characterize.runner import QUICK, characterize
 from gyro_uq.characterize.temperature import run_temperature
 
 NODE = [str(Path(sys.executable).parent / "gyro_sim_node")]
-DISCOVERY = 60.0  # s: a first node start on a cold kernel cache compiles its map layout (tests/test_node_integration)
+# s: an upper bound (the waits end as soon as the node is up). A first node start on a cold kernel cache
+# compiles its map layout: 60 s was exceeded twice on a loaded machine (tests/test_node_integration).
+DISCOVERY = 240.0
 
 # The thesis device at the node's default output rate, with a turn-on bias and a g-sensitivity large against
 # the noise of a 10 s dwell (0.018 °/s), so that the power-on and the acceleration visibly reach the node.

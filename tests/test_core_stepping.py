@@ -9,6 +9,7 @@ that generated kernels are cached where documented.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import subprocess
@@ -17,8 +18,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from kernel_warmup import kernel_layouts
 from numba import njit
 
+from gyro_sim.core.errors import ERROR_MODEL_SPECS
 from gyro_sim.core.kernel_source import LANES
 from gyro_sim.core.population import Population, Uncertainty
 from gyro_sim.core.random_streams import _log_unit, _sincos_turns
@@ -26,7 +29,16 @@ from gyro_sim.core.rate_profiles import SinusoidalRate, ThesisRamp
 from gyro_sim.core.resonators import state_space
 from gyro_sim.core.show_kernel import main as show_kernel
 from gyro_sim.core.simulator import OUTPUTS, RATE_OUTPUTS, GyroSimulator
-from gyro_sim.core.stepping import KERNEL_CACHE_ENV, MapLayout, kernel_cache_dir, rate_parity_holds
+from gyro_sim.core.stepping import (
+    KERNEL_CACHE_ENV,
+    MapLayout,
+    compile_kernel,
+    kernel_cache_dir,
+    load_kernel,
+    rate_parity_holds,
+)
+from gyro_sim.device import load_device
+from gyro_sim.device.build import build_part
 
 MASS_SPRING_SPREAD = [
     Uncertainty("frequency_mismatch", 1e-4, 1e-4),
@@ -129,7 +141,8 @@ def test_generated_kernels_live_in_the_cache_directory(tmp_path: Path) -> None:
         "from gyro_sim.core.population import Population\n"
         "from gyro_sim.core.simulator import GyroSimulator\n"
         "from gyro_sim.core.rate_profiles import ThesisRamp\n"
-        "sim = GyroSimulator(Population.draw('mass_spring', 3, seed=1), output_rate=500.0)\n"
+        # 5 kHz: the cheapest layout to compile (degree 3), which this test compiles in its own directory.
+        "sim = GyroSimulator(Population.draw('mass_spring', 3, seed=1), output_rate=5000.0)\n"
         "print(repr(float(sim.advance(20, ThesisRamp()).rate[2, -1])))\n"
     )
     env = {**os.environ, KERNEL_CACHE_ENV: str(tmp_path)}
@@ -168,3 +181,39 @@ def test_show_kernel_prints_the_source_that_is_compiled(capsys: pytest.CaptureFi
     assert layout.name in header
     assert source in [p.read_text() for p in kernel_cache_dir().glob(f"lanes_{layout.name}_*.py")]
     assert f"for lane in range({LANES}):" in source
+
+
+def test_the_warm_up_layouts_are_layouts_and_bad_names_are_refused() -> None:
+    """tests/kernel_layouts.txt (what conftest compiles in the background) names layouts of this version."""
+    names = kernel_layouts()
+    assert names and all(MapLayout.from_name(name).name == name for name in names)
+    with pytest.raises(ValueError, match="not of the form"):
+        MapLayout.from_name("degree7_dense")
+    result = subprocess.run(
+        [sys.executable, "-m", "gyro_sim.core.compile_kernels", "degree4_shape10_parity", "bogus"],
+        env=dict(os.environ),
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode == 2 and "layout name 'bogus' is not of the form" in result.stderr
+
+
+def test_compile_kernel_compiles_the_signature_that_simulators_call() -> None:
+    """Ahead-of-time compilation is useful only if a simulator's calls then compile nothing more: one
+    signature after compile_kernel and calls with white noise alone, with held error rows and with the
+    innovations filter (a part with every term on)."""
+    device = load_device("adis16495")
+    part = build_part(device, 2, seed=1)
+    layout = part.simulator.kernel_layout
+    compile_kernel(layout)
+    kernel = load_kernel(layout)
+    assert len(kernel.signatures) == 1
+    part.advance(3, np.zeros(3), outputs=("rate",))
+    part.advance(3, np.zeros(3), acceleration=np.array([0.0, 0.0, 9.8]), temperature=300.0)
+    assert part.simulator.rate_noise_filter is not None
+    # The same resonator with white noise alone: no filter (the kernel's empty filter arrays).
+    white_only = {name: spec.default for name, spec in ERROR_MODEL_SPECS.items() if name != "rate_noise_density"}
+    white = build_part(dataclasses.replace(device, error_parameters=white_only), 2, seed=1)
+    assert white.simulator.rate_noise_filter is None and white.simulator.kernel_layout == layout
+    white.advance(3, np.zeros(3), outputs=("rate",))
+    assert len(kernel.signatures) == 1, kernel.signatures

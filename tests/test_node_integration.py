@@ -46,8 +46,10 @@ pytestmark = pytest.mark.dds
 VENV_BIN = Path(sys.executable).parent
 NODE = [str(VENV_BIN / "gyro_sim_node")]
 SOURCE = Path(__file__).resolve().parents[1] / "ros_ws" / "src"
-DISCOVERY = 60.0  # s: first message after a start: several sessions on one machine, and a first start on a
-# cold kernel cache compiles its map layout (10-40 s for the kernels with the within-step rate terms)
+# s: an upper bound on the first message after a start (the waits end as soon as it arrives): several sessions
+# on one machine, and a first start on a cold kernel cache compiles its map layout (10 s to a few minutes
+# under load; 60 s was exceeded on a loaded machine).
+DISCOVERY = 240.0
 NS = 1_000_000_000
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)

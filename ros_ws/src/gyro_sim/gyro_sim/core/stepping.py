@@ -20,14 +20,17 @@ counter-based (:mod:`gyro_sim.core.random_streams`), so it too is independent of
 
 from __future__ import annotations
 
+import fcntl
 import functools
 import hashlib
 import importlib.util
 import os
+import re
 import sys
 import tempfile
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
@@ -45,6 +48,7 @@ __all__ = [
     "LANES",
     "LaneBlocks",
     "MapLayout",
+    "compile_kernel",
     "kernel_cache_dir",
     "load_kernel",
     "map_coefficient",
@@ -139,6 +143,23 @@ class MapLayout:
 
     def source(self) -> str:
         return kernel_source(self.name, self.entries, ROWS, self.map_start, self.parity, RENORMALISE_EVERY)
+
+    @classmethod
+    def from_name(cls, name: str) -> MapLayout:
+        """The layout of a :attr:`name` such as ``degree7_shape10_dense``.
+
+        Raises
+        ------
+        ValueError
+            If ``name`` is not of that form or its shape degrees are not those of the discretization.
+        """
+        match = re.fullmatch(r"degree(\d+)_shape(\d+)_(parity|dense)", name)
+        if match is None:
+            raise ValueError(f"layout name {name!r} is not of the form degree<D>_shape<digits>_<parity|dense>")
+        layout = cls(int(match.group(1)), match.group(3) == "parity")
+        if layout.name != name:
+            raise ValueError(f"layout name {name!r} does not name a layout of this version (closest: {layout.name})")
+        return layout
 
 
 def _symmetric_under_rate_reversal(
@@ -290,12 +311,48 @@ _loaded: dict[str, Callable[..., None]] = {}
 _load_lock = threading.Lock()
 
 
+@contextmanager
+def _file_lock(path: Path) -> Iterator[None]:
+    """An exclusive lock between processes (and threads) on ``path``, held for the block."""
+    with open(path, "a") as handle:
+        fcntl.flock(handle.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_UN)
+
+
+class _CompiledOnFirstCall:
+    """The kernel's numba dispatcher, its first call (the compile, or the load of the cached machine code)
+    under a lock file beside the source: processes that start together (emulator shards, a test session and
+    its warm-up) compile a layout once, the others wait and load it."""
+
+    def __init__(self, dispatcher: Callable[..., None], lock_path: Path) -> None:
+        self._dispatcher = dispatcher
+        self._lock_path = lock_path
+        self._ready = False
+
+    @property
+    def signatures(self) -> list[tuple[object, ...]]:
+        """The argument types compiled so far (numba's)."""
+        return list(getattr(self._dispatcher, "signatures", []))
+
+    def __call__(self, *args: object) -> None:
+        if self._ready:
+            self._dispatcher(*args)
+            return
+        with _file_lock(self._lock_path):
+            self._dispatcher(*args)
+        self._ready = True
+
+
 def load_kernel(layout: MapLayout) -> Callable[..., None]:
     """The compiled ``advance_blocks`` for ``layout``: generated source, imported from the cache directory.
 
     The file name carries a digest of the source and of :mod:`~gyro_sim.core.random_streams` and
     :mod:`~gyro_sim.core.simd`, which the kernel inlines, so a changed template or noise generator
-    never meets stale machine code.
+    never meets stale machine code. numba compiles at the first call, which holds a lock file so that
+    concurrent processes compile a layout once.
     """
     source = layout.source()
     streams = Path(random_streams.__file__).read_bytes() + Path(simd.__file__).read_bytes()
@@ -313,9 +370,46 @@ def load_kernel(layout: MapLayout) -> Callable[..., None]:
                 stream.write(source)
             os.replace(temporary, path)
         module = _import_file(f"gyro_sim_lanes_{digest}", path)
-        kernel = module.advance_blocks
+        kernel = _CompiledOnFirstCall(module.advance_blocks, path.with_suffix(".lock"))
         _loaded[digest] = kernel
         return kernel
+
+
+def compile_kernel(layout: MapLayout) -> None:
+    """Compile ``layout``'s kernel now (or load its cached machine code): one call with no instances and the
+    argument types :class:`~gyro_sim.core.simulator.GyroSimulator` passes, so that a simulator's first
+    advance finds the machine code ready (``python -m gyro_sim.core.compile_kernels``)."""
+    real, complex_ = np.zeros((0, 0)), np.zeros((0, 0), dtype=np.complex128)
+    load_kernel(layout)(
+        np.zeros((0, layout.rows * LANES)),  # the lane blocks
+        0,  # instances
+        np.zeros((1, 0)),  # base rate, its slope, its shape terms
+        np.zeros((1, 0)),
+        np.zeros((2, 0)),
+        0,  # first step index
+        1e-3,  # step [s]
+        1.0,  # rate range [rad/s]
+        1,  # decimation
+        np.zeros(6),  # the low-pass section
+        1.0,  # nominal scale factor (re, im, 1/|.|)
+        0.0,
+        1.0,
+        real,  # outputs: raw, rate, quadrature, then the phasors, then the felt rate
+        real,
+        real,
+        complex_,
+        complex_,
+        complex_,
+        complex_,
+        real,
+        np.zeros((0, 2, 0)),  # carrier
+        real,  # rate error and scale per sample
+        real,
+        np.zeros((1, 0)),  # no noise filter: decays, gains, innovation sd, groups
+        np.zeros((1, 0, 0)),
+        np.zeros((1, 0)),
+        np.zeros(0, dtype=np.int64),
+    )
 
 
 def _import_file(name: str, path: Path) -> ModuleType:
