@@ -337,6 +337,12 @@ class _CompiledOnFirstCall:
         """The argument types compiled so far (numba's)."""
         return list(getattr(self._dispatcher, "signatures", []))
 
+    @property
+    def cache_misses(self) -> int:
+        """Signatures this process compiled rather than loaded from numba's cache."""
+        stats = getattr(self._dispatcher, "stats", None)
+        return int(sum(stats.cache_misses.values())) if stats is not None else 0
+
     def __call__(self, *args: object) -> None:
         if self._ready:
             self._dispatcher(*args)
