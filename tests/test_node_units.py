@@ -28,7 +28,14 @@ from gyro_sim.core import (
 from gyro_sim.core.demodulation import moving_average_gain, rate_noise_variance
 from gyro_sim.core.rate_profiles import ConstantRate, StepRate, ThesisRamp
 from gyro_sim.emulator import GyroEmulator
-from gyro_sim.messages import ImuBatchEncoder, TruthEncoder, imu_message, parameters_of, true_parameters_status
+from gyro_sim.messages import (
+    ImuBatchEncoder,
+    TruthEncoder,
+    header_padding,
+    imu_message,
+    parameters_of,
+    true_parameters_status,
+)
 from gyro_sim.node_parameters import (
     NODE_PARAMETERS,
     TABLE_BEGIN,
@@ -169,6 +176,22 @@ def test_imu_batch_bytes_are_the_rep145_message() -> None:
         assert list(msg.angular_velocity_covariance) == [1218.0, 0, 0, 0, 1218.0, 0, 0, 0, variance[i]]
     later = encoder.encode(stamp + 5_000_000, rates[::-1])
     assert deserialize_message(later[0], Imu).header.stamp.nanosec == 461_789_012
+
+
+def test_batch_bytes_are_deterministic_their_header_padding_is_zero() -> None:
+    """rclpy leaves the alignment padding after the frame id as it finds it in memory: a CI run saw two
+    emulators of one configuration publish bytes that differed there (0x0b). The encoders zero it, for
+    every frame id length modulo 8 (before the fix this held only by chance)."""
+    for frame_id in ("a", "ab", "imu", "imu_", "imu_l", "imu_li", "imu_lin", "imu_link", "imu_link_"):
+        for data in (
+            *ImuBatchEncoder(frame_id, np.array([1e-6, 2e-6]), unsensed_variance=4.0).encode(NS, np.ones(2)),
+            TruthEncoder(frame_id).encode(NS, 1.0),
+        ):
+            padding = header_padding(bytes(data))
+            assert bytes(data)[padding] == bytes(padding.stop - padding.start), frame_id
+            assert (
+                deserialize_message(bytes(data), Imu if len(data) > 100 else Vector3Stamped).header.frame_id == frame_id
+            )
 
 
 def test_truth_bytes_are_a_vector3_stamped() -> None:

@@ -44,6 +44,7 @@ __all__ = [
     "NOT_PROVIDED",
     "ImuBatchEncoder",
     "TruthEncoder",
+    "header_padding",
     "imu_message",
     "key_values",
     "parameters_of",
@@ -120,10 +121,25 @@ def _offset(data: bytes, pattern: bytes, what: str) -> int:
     return first
 
 
+def header_padding(data: bytes) -> slice:
+    """Where the alignment padding after ``header.frame_id`` lies in a serialized stamped message (CDR, little
+    endian): from the frame id's terminating NUL to the next 8-byte boundary of the payload."""
+    frame = int.from_bytes(data[12:16], "little")
+    return slice(16 + frame, 4 + -(-(12 + frame) // 8) * 8)
+
+
+def _zero_padding(data: bytes) -> bytes:
+    # rclpy's serializer leaves the padding bytes as it finds them in memory (0x0b seen), so two emulators
+    # of one configuration published different bytes for the same message.
+    padding = header_padding(data)
+    return data[: padding.start] + bytes(padding.stop - padding.start) + data[padding.stop :]
+
+
 class _StampedBatch:
     """Rows of serialized messages with the stamp and one or three float64 fields rewritten per sample."""
 
     def __init__(self, template: bytes, rows: int, value_sentinels: tuple[float, ...] = (_RATE_SENTINEL,)) -> None:
+        template = _zero_padding(template)
         self.length = len(template)
         self.rows = rows
         self._buffer = np.tile(np.frombuffer(template, dtype=np.uint8), (rows, 1))
