@@ -47,13 +47,16 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     global _warmup
     if os.environ.get("GYRO_TEST_KERNEL_WARMUP", "1") == "0":
         return
-    _warmup = subprocess.Popen(
-        ["nice", "-n", "19", sys.executable, "-m", "gyro_sim.core.compile_kernels", *kernel_layouts()],
-        env=dict(os.environ),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,  # its own process group, ended below
-    )
+    try:
+        _warmup = subprocess.Popen(
+            ["nice", "-n", "19", sys.executable, "-m", "gyro_sim.core.compile_kernels", *kernel_layouts()],
+            env=dict(os.environ),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            start_new_session=True,  # its own process group, ended below
+        )
+    except OSError:  # no nice(1): the tests compile what they need themselves
+        _warmup = None
 
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
