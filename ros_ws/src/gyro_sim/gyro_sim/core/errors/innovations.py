@@ -48,12 +48,14 @@ from numba import njit, prange
 from numpy.typing import NDArray
 
 from gyro_sim.core.errors.processes import SampleModel, sample_model
+from gyro_sim.core.kernel_source import LANES
 from gyro_sim.core.random_streams import SPLIT_PAIRS, normal_pair
 
 __all__ = ["FILTER_LANES", "InnovationsFilter", "riccati_gains"]
 
-FILTER_LANES = 8
-"""Instances per block of the filter state, the stepping kernel's block width."""
+FILTER_LANES = LANES
+"""Instances per block of the filter state: the stepping kernel's block width, which must be the same (a
+block takes one or two normals per sample as a whole, here and in the kernel)."""
 
 
 @njit(cache=True, error_model="numpy", boundscheck=False)
